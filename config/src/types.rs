@@ -1,0 +1,242 @@
+//! Typed, validated configuration. Every value here has passed its rule in
+//! [`crate::spec`]; stages can use it without re-checking.
+
+use crate::LinkAddress;
+use std::path::PathBuf;
+
+/// One airframe: everything the daemon needs to fly this vehicle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Airframe {
+    /// The top-level file this was loaded from.
+    pub file: PathBuf,
+    pub vehicle: Vehicle,
+    pub link: Link,
+    pub cameras: Vec<Camera>,
+    pub panorama: Panorama,
+    pub detector: Detector,
+    pub avoidance: Avoidance,
+    pub recording: Recording,
+    pub supervisor: Supervisor,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Vehicle {
+    pub name: String,
+    /// Radius of the sphere that encloses the vehicle, props included.
+    pub radius_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Link {
+    pub address: LinkAddress,
+    /// Autopilot system id; `None` = learn it from the autopilot's HEARTBEAT.
+    pub system_id: Option<u8>,
+    pub component_id: u8,
+    pub heartbeat_hz: f64,
+    pub obstacle_hz: f64,
+    /// Autopilot counts as lost after this long without its HEARTBEAT.
+    pub heartbeat_timeout_ms: u32,
+    pub signing: Option<Signing>,
+}
+
+/// MAVLink 2 message signing.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Signing {
+    /// The 32-byte secret key (read and checked at load: size and 0600 mode).
+    pub key: [u8; 32],
+    pub key_file: PathBuf,
+    pub link_id: u8,
+    /// Accept unsigned messages of every kind (HEARTBEAT and RADIO_STATUS always are).
+    pub accept_unsigned: bool,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    pub name: String,
+    pub source: CameraSource,
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    pub pixel_format: PixelFormat,
+    pub intrinsics: Intrinsics,
+    pub extrinsics: Extrinsics,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CameraSource {
+    /// `v4l2:/dev/videoN`
+    V4l2(PathBuf),
+    /// `replay:path/to/recording.mcap` — camera i of the file takes camera i of the recording.
+    Replay(PathBuf),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PixelFormat {
+    Yuyv,
+    Mjpeg,
+    Nv12,
+    Grey,
+    Rgb24,
+}
+
+impl PixelFormat {
+    pub const NAMES: &'static [&'static str] = &["yuyv", "mjpeg", "nv12", "grey", "rgb24"];
+
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "yuyv" => Self::Yuyv,
+            "mjpeg" => Self::Mjpeg,
+            "nv12" => Self::Nv12,
+            "grey" => Self::Grey,
+            "rgb24" => Self::Rgb24,
+            _ => return None,
+        })
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Yuyv => "yuyv",
+            Self::Mjpeg => "mjpeg",
+            Self::Nv12 => "nv12",
+            Self::Grey => "grey",
+            Self::Rgb24 => "rgb24",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub lens: Lens,
+}
+
+/// Lens model and its distortion coefficients (OpenCV conventions).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Lens {
+    /// Radial-tangential: k1 k2 p1 p2 k3.
+    Pinhole {
+        k1: f64,
+        k2: f64,
+        p1: f64,
+        p2: f64,
+        k3: f64,
+    },
+    /// Equidistant: k1 k2 k3 k4.
+    Fisheye { k1: f64, k2: f64, k3: f64, k4: f64 },
+}
+
+/// Camera pose in the body frame (FRD): yaw, then pitch, then roll.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Extrinsics {
+    pub yaw_deg: f64,
+    pub pitch_deg: f64,
+    pub roll_deg: f64,
+    pub position_m: [f64; 3],
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Panorama {
+    pub width: u32,
+    pub height: u32,
+    pub top_deg: f64,
+    pub bottom_deg: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detector {
+    pub model: PathBuf,
+    pub format: DetectorFormat,
+    pub input_width: u32,
+    pub input_height: u32,
+    /// Class names in model output order.
+    pub classes: Vec<String>,
+    /// Nominal real-world height per class (same order as `classes`), for ranging.
+    pub class_height_m: Vec<f64>,
+    /// Classes that count as obstacles (indices into `classes`); all when the file lists none.
+    pub obstacle_classes: Vec<usize>,
+    pub score_threshold: f64,
+    pub nms_iou_threshold: f64,
+    pub max_detections: u32,
+    pub execution_providers: Vec<ExecutionProvider>,
+    pub threads: u32,
+    pub resize: Resize,
+    pub layout: Layout,
+    pub channel_order: ChannelOrder,
+    /// Multiplier from 0..255 pixel values to model input values.
+    pub input_scale: f64,
+    pub fp16: bool,
+    pub tile_overlap_px: u32,
+    /// Where to find libonnxruntime when `ORT_DYLIB_PATH` is not set.
+    pub onnxruntime: Option<PathBuf>,
+}
+
+macro_rules! named_enum {
+    ($(#[$m:meta])* $name:ident { $($var:ident = $s:literal),+ $(,)? }) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        pub enum $name { $($var),+ }
+        impl $name {
+            pub const NAMES: &'static [&'static str] = &[$($s),+];
+            pub fn parse(s: &str) -> Option<Self> {
+                match s { $($s => Some(Self::$var),)+ _ => None }
+            }
+            pub fn name(self) -> &'static str {
+                match self { $(Self::$var => $s),+ }
+            }
+        }
+    };
+}
+
+named_enum!(
+    /// Layout of the model's output tensor.
+    DetectorFormat { Yolov8 = "yolov8", Yolov5 = "yolov5", End2end = "end2end" }
+);
+named_enum!(ExecutionProvider { TensorRt = "tensorrt", Cuda = "cuda", Cpu = "cpu" });
+named_enum!(Resize { Letterbox = "letterbox", Stretch = "stretch" });
+named_enum!(Layout { Nchw = "nchw", Nhwc = "nhwc" });
+named_enum!(ChannelOrder { Rgb = "rgb", Bgr = "bgr" });
+named_enum!(
+    /// Frame of the velocity setpoints sent in offboard avoidance.
+    SetpointFrame { LocalNed = "local-ned", BodyNed = "body-ned" }
+);
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Avoidance {
+    pub min_distance_m: f64,
+    pub max_distance_m: f64,
+    /// Margin added to `vehicle.radius-m` when inflating obstacles into sectors.
+    pub sector_inflation_m: f64,
+    pub stale_after_ms: u32,
+    pub offboard: bool,
+    pub max_speed_mps: f64,
+    pub max_vertical_speed_mps: f64,
+    pub max_yaw_rate_dps: f64,
+    /// Desired velocity when the autopilot gives none (body FRD, m/s).
+    pub cruise_velocity_mps: Option<[f64; 3]>,
+    pub guide_angle_deg: f64,
+    pub setpoint_hz: f64,
+    pub setpoint_frame: SetpointFrame,
+    pub confirm_hits: u32,
+    pub coast_misses: u32,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    pub enabled: bool,
+    pub dir: PathBuf,
+    pub max_file_mb: u32,
+    pub jpeg_quality: u8,
+    pub queue_frames: u32,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Supervisor {
+    pub restart_backoff_min_ms: u32,
+    pub restart_backoff_max_ms: u32,
+    /// A stage with no progress for this long is stalled (health CRITICAL, no watchdog ping).
+    pub stage_stall_ms: u32,
+    pub status_interval_ms: u32,
+}

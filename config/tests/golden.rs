@@ -1,0 +1,183 @@
+//! Golden cases: `cases/valid-*.toml` must load; `cases/invalid-*.toml` must fail
+//! and name every field listed in their `# expect: FIELD` lines.
+
+use halo_config::load;
+use std::path::{Path, PathBuf};
+
+fn cases(prefix: &str) -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/cases");
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(prefix) && n.ends_with(".toml"))
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn valid_cases_load() {
+    let valid = cases("valid-");
+    assert!(valid.len() >= 2);
+    for p in valid {
+        if let Err(e) = load(&p) {
+            panic!("{} should be valid:\n{e}", p.display());
+        }
+    }
+}
+
+#[test]
+fn invalid_cases_name_their_fields() {
+    let invalid = cases("invalid-");
+    assert!(invalid.len() >= 12, "need at least 12 invalid cases");
+    for p in invalid {
+        let text = std::fs::read_to_string(&p).unwrap();
+        let expect: Vec<&str> = text
+            .lines()
+            .filter_map(|l| l.strip_prefix("# expect: "))
+            .collect();
+        assert!(
+            !expect.is_empty(),
+            "{} has no '# expect:' line",
+            p.display()
+        );
+        let errs = match load(&p) {
+            Ok(_) => panic!("{} should be invalid", p.display()),
+            Err(e) => e,
+        };
+        for field in &expect {
+            assert!(
+                errs.names(field),
+                "{}: expected an error naming {field}, got:\n{errs}",
+                p.display()
+            );
+        }
+        for e in &errs.0 {
+            let line = e.to_string();
+            assert!(
+                line.contains(": ") && line.contains(" = ") && line.ends_with(')'),
+                "{line}"
+            );
+        }
+    }
+}
+
+#[test]
+fn every_error_is_collected() {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/cases/invalid-many-errors.toml");
+    let errs = load(&p).unwrap_err();
+    assert!(errs.0.len() >= 8, "{errs}");
+    // The error names the file that set the value, not the includer.
+    assert!(
+        errs.0
+            .iter()
+            .all(|e| e.file.ends_with("invalid-many-errors.toml")),
+        "{errs}"
+    );
+}
+
+#[test]
+fn errors_in_an_include_name_the_included_file() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("base.toml"), "[vehicle]\nradius-m = -1.0\n").unwrap();
+    std::fs::write(dir.path().join("top.toml"), "include = [\"base.toml\"]\n").unwrap();
+    let errs = load(&dir.path().join("top.toml")).unwrap_err();
+    let e = errs
+        .0
+        .iter()
+        .find(|e| e.field == "vehicle.radius-m")
+        .unwrap();
+    assert!(e.file.ends_with("base.toml"), "{e}");
+    assert_eq!(e.value, "-1.0");
+    assert!(e.rule.contains(">= 0.05"), "{e}");
+}
+
+#[test]
+fn shipped_airframes_are_valid() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("airframes");
+    let sim = load(&dir.join("sim-5cam.toml")).unwrap();
+    assert_eq!(sim.cameras.len(), 5);
+    assert_eq!(sim.link.address.to_string(), "udpout:127.0.0.1:14540");
+    assert!(matches!(
+        sim.cameras[0].source,
+        halo_config::CameraSource::Replay(_)
+    ));
+    let x500 = load(&dir.join("x500-jetson-5cam.toml")).unwrap();
+    assert_eq!(x500.link.address.to_string(), "serial:/dev/ttyTHS1:921600");
+    assert_eq!(
+        x500.cameras[4].source,
+        halo_config::CameraSource::V4l2("/dev/video4".into())
+    );
+    // Heights for ranging are looked up by class.
+    let person = x500
+        .detector
+        .classes
+        .iter()
+        .position(|c| c == "person")
+        .unwrap();
+    assert_eq!(x500.detector.class_height_m[person], 1.7);
+}
+
+#[test]
+fn relative_paths_resolve_against_the_file_that_names_them() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("airframes");
+    let sim = load(&dir.join("sim-5cam.toml")).unwrap();
+    // detector.model is set in defaults.toml, recording.dir in sim-5cam.toml: both live in airframes/.
+    assert!(
+        sim.detector.model.starts_with(&dir),
+        "{:?}",
+        sim.detector.model
+    );
+    assert!(sim.recording.dir.starts_with(&dir));
+}
+
+mod signing {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    fn airframe_with_key(dir: &Path, key: &[u8], mode: u32) -> PathBuf {
+        let key_path = dir.join("link.key");
+        std::fs::write(&key_path, key).unwrap();
+        std::fs::set_permissions(&key_path, std::fs::Permissions::from_mode(mode)).unwrap();
+        let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/cases/base-1cam.toml");
+        let top = dir.join("signed.toml");
+        std::fs::write(
+            &top,
+            format!(
+                "include = [{:?}]\n[link]\nsigning-key-file = \"link.key\"\nsigning-link-id = 3\n",
+                base.display().to_string()
+            ),
+        )
+        .unwrap();
+        top
+    }
+
+    #[test]
+    fn a_32_byte_0600_key_loads() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = load(&airframe_with_key(dir.path(), &[7u8; 32], 0o600)).unwrap();
+        let s = a.link.signing.unwrap();
+        assert_eq!(s.key, [7u8; 32]);
+        assert_eq!(s.link_id, 3);
+        assert!(!s.accept_unsigned);
+    }
+
+    #[test]
+    fn wrong_size_is_a_config_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = load(&airframe_with_key(dir.path(), &[7u8; 31], 0o600)).unwrap_err();
+        assert!(e.names("link.signing-key-file"), "{e}");
+        assert!(e.to_string().contains("32 bytes"), "{e}");
+    }
+
+    #[test]
+    fn group_readable_key_is_a_config_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = load(&airframe_with_key(dir.path(), &[7u8; 32], 0o640)).unwrap_err();
+        assert!(e.to_string().contains("wider than 0600"), "{e}");
+    }
+}
