@@ -378,7 +378,7 @@ fn intrinsics(c: &mut Ctx, i: usize, r: RawIntrinsics, width: u32, height: u32) 
 
 fn panorama(c: &mut Ctx, r: RawPanorama) -> Panorama {
     let width = c.uint::<u32>("panorama.width", r.width);
-    if width % 8 != 0 {
+    if !width.is_multiple_of(8) {
         c.err("panorama.width", "must be a multiple of 8");
     }
     let height = c.uint::<u32>("panorama.height", r.height);

@@ -1,5 +1,6 @@
 //! Golden cases: `cases/valid-*.toml` must load; `cases/invalid-*.toml` must fail
 //! and name every field listed in their `# expect: FIELD` lines.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use halo_config::load;
 use std::path::{Path, PathBuf};

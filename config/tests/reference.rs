@@ -1,5 +1,6 @@
 //! `config/airframes/README.md` carries the key reference generated from
 //! `halo_config::spec::KEYS`. Run with `HALO_BLESS=1` to rewrite it.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 const BEGIN: &str = "<!-- BEGIN KEY TABLE (generated from config/src/spec.rs) -->\n";
 const END: &str = "<!-- END KEY TABLE -->";

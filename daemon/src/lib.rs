@@ -1,1 +1,17 @@
+//! halo: a 360° vision obstacle-avoidance companion for PX4 and ArduPilot.
+//!
+//! Data flows one way: capture → shm → stitch → detect → avoid → link.
+//! Pure stages (`stitch`, `detect`, `avoid`) take data in and give data out;
+//! [`run`] wires them to the hardware under the [`supervisor`].
 
+pub mod cli;
+pub mod exit;
+pub mod health;
+pub mod logging;
+pub mod notify;
+pub mod pipeline;
+pub mod run;
+pub mod shutdown;
+pub mod supervisor;
+
+pub use run::{run, Bus, Pipeline, Platform, Reload, RunError};

@@ -1,0 +1,57 @@
+//! The command line (CONTRACT "Command line"). Parsing and exit codes live
+//! here; each subcommand is a small function over the library.
+
+mod check_config;
+mod run;
+
+use crate::exit;
+use crate::logging::{self, LogFormat};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "halo",
+    version,
+    about = "360° vision obstacle detection for PX4 and ArduPilot companions"
+)]
+pub struct Cli {
+    /// Log line format (logs go to stderr).
+    #[arg(long, value_enum, default_value = "text", global = true)]
+    pub log_format: LogFormat,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the daemon. SIGTERM/SIGINT stop it within 1 s; SIGHUP reloads the airframe file.
+    Run(run::RunArgs),
+    /// Validate airframe files: exit 0, or 78 listing every error.
+    CheckConfig {
+        /// Airframe files.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+}
+
+/// Parse, run, and map the outcome to a CONTRACT exit code.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() {
+                exit::USAGE
+            } else {
+                exit::OK
+            });
+        }
+    };
+    logging::init(cli.log_format);
+    ExitCode::from(match cli.command {
+        Command::Run(args) => run::main(args),
+        Command::CheckConfig { files } => check_config::main(&files),
+    })
+}

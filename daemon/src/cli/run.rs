@@ -1,0 +1,151 @@
+//! `halo run`: config first (exit 78 before any hardware is touched), then the
+//! runtime, signals, and [`crate::run`].
+
+use crate::exit;
+use crate::notify::{self, Notifier};
+use crate::run::{Platform, Reload};
+use crate::shutdown::shutdown_pair;
+use halo_config::{Airframe, ConfigErrors, FieldError, LinkAddress};
+use halo_hal::clock::MonotonicClock;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Airframe file.
+    #[arg(long)]
+    pub airframe: PathBuf,
+    /// Take camera frames from this recording instead of V4L2 (paced in real time).
+    #[arg(long)]
+    pub replay: Option<PathBuf>,
+    /// Override `link.address` (e.g. `udpout:127.0.0.1:14540`).
+    #[arg(long)]
+    pub link: Option<String>,
+    /// Write an MCAP recording while running.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+}
+
+/// Load and validate, applying command-line overrides.
+fn load(airframe: &Path, link: Option<&str>) -> Result<Airframe, ConfigErrors> {
+    let mut cfg = halo_config::load(airframe)?;
+    if let Some(addr) = link {
+        match addr.parse::<LinkAddress>() {
+            Ok(a) => cfg.link.address = a,
+            Err(e) => {
+                return Err(ConfigErrors(vec![FieldError {
+                    file: "--link".into(),
+                    field: "link.address".into(),
+                    value: format!("{addr:?}"),
+                    rule: e.to_string(),
+                }]))
+            }
+        }
+    }
+    Ok(cfg)
+}
+
+pub fn main(args: RunArgs) -> u8 {
+    let cfg = match load(&args.airframe, args.link.as_deref()) {
+        Ok(c) => c,
+        Err(errors) => {
+            for e in &errors.0 {
+                eprintln!("{e}");
+            }
+            return exit::CONFIG;
+        }
+    };
+    for (flag, given) in [
+        ("--replay", args.replay.is_some()),
+        ("--record", args.record.is_some()),
+    ] {
+        if given {
+            eprintln!("halo run: {flag} needs the recording backend, which this build does not include yet");
+            return exit::USAGE;
+        }
+    }
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("halo-io")
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::error!(error = %e, "cannot start the runtime");
+            return exit::SOFTWARE;
+        }
+    };
+    runtime.block_on(serve(cfg, args))
+}
+
+async fn serve(cfg: Airframe, args: RunArgs) -> u8 {
+    use tokio::signal::unix::{signal, SignalKind};
+    let notifier = match Notifier::from_env() {
+        Ok(n) => n,
+        Err(e) => {
+            tracing::error!(error = %e, "NOTIFY_SOCKET is set but unusable");
+            return exit::SOFTWARE;
+        }
+    };
+    let (Ok(mut term), Ok(mut int), Ok(mut hup)) = (
+        signal(SignalKind::terminate()),
+        signal(SignalKind::interrupt()),
+        signal(SignalKind::hangup()),
+    ) else {
+        tracing::error!("cannot install signal handlers");
+        return exit::SOFTWARE;
+    };
+    let (trigger, shutdown) = shutdown_pair();
+    let (reload_tx, reload_rx) = tokio::sync::mpsc::unbounded_channel();
+    tokio::spawn(async move {
+        let mut asked = false;
+        loop {
+            tokio::select! {
+                _ = term.recv() => {}
+                _ = int.recv() => {}
+                _ = hup.recv() => {
+                    tracing::info!("SIGHUP: reloading the airframe file");
+                    let _ = reload_tx.send(());
+                    continue;
+                }
+            }
+            if asked {
+                // A second signal: the operator wants out now.
+                tracing::warn!("second stop signal: exiting at once");
+                std::process::exit(130);
+            }
+            asked = true;
+            tracing::info!("stop signal received");
+            trigger.trigger();
+        }
+    });
+    let platform = Platform {
+        clock: Arc::new(MonotonicClock),
+        notifier,
+        watchdog: notify::watchdog_from_env(),
+        pipeline: Box::new(crate::pipeline::Daemon::default()),
+        reload: Some(Reload {
+            requests: reload_rx,
+            load: Box::new(move || load(&args.airframe, args.link.as_deref())),
+        }),
+    };
+    tracing::info!(
+        airframe = %cfg.vehicle.name,
+        file = %cfg.file.display(),
+        cameras = cfg.cameras.len(),
+        link = %cfg.link.address,
+        "starting"
+    );
+    match crate::run(cfg, platform, shutdown).await {
+        Ok(()) => exit::OK,
+        Err(crate::RunError::Config(msg)) => {
+            eprintln!("{msg}");
+            exit::CONFIG
+        }
+        Err(e) => {
+            tracing::error!(error = %e, "daemon failed");
+            exit::SOFTWARE
+        }
+    }
+}
