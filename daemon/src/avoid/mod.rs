@@ -1,0 +1,44 @@
+//! Avoidance: detections in, obstacle sectors, velocity setpoints and health out.
+//!
+//! Pure code: no I/O, no async, no MAVLink types. The stages feed it plain
+//! `Copy` structs ([`Detection`], [`VehicleState`]) and send what it returns.
+//! Everything on the per-frame path works in preallocated, bounded storage.
+//!
+//! Frames: detections arrive in body FRD (bearing clockwise from forward,
+//! elevation up). Ranging, tracking and the sector map work in the *level*
+//! frame: body yaw kept, roll and pitch removed, so sectors stay horizontal.
+
+pub mod coverage;
+pub mod geometry;
+pub mod health;
+pub mod offboard;
+pub mod pipeline;
+pub mod range;
+pub mod report;
+pub mod sectors;
+pub mod tracker;
+mod kalman;
+mod types;
+
+pub use coverage::{BinMask, Coverage, CoverageError};
+pub use health::{
+    Cause, HealthInput, HealthMonitor, HealthParams, Reason, StageLiveness, Status, StatusChange,
+};
+pub use offboard::{OffboardParams, PlanError, Planner, SetpointMode, VelocityCommand};
+pub use pipeline::{AvoidOutput, Avoider, AvoiderError, FrameSetInput};
+pub use range::{RangeMethod, RangeParams, RangedDetection};
+pub use report::{DetectionReport, ReplayLine};
+pub use sectors::{SectorMap, SectorObstacle, SectorParams, UNKNOWN_CM};
+pub use tracker::{Track, Tracker, TrackerParams, UpdateStats};
+pub use types::{Aged, Attitude, Detection, VehicleState};
+
+/// Number of OBSTACLE_DISTANCE bins (CONTRACT: 72 × 5°).
+pub const NUM_BINS: usize = 72;
+/// Width of one bin in degrees.
+pub const BIN_DEG: f32 = 5.0;
+/// Most detections considered per frame set; the rest are dropped (counted).
+pub const MAX_DETECTIONS: usize = 128;
+/// Most simultaneous tracks.
+pub const MAX_TRACKS: usize = 32;
+/// Most cameras in a ring.
+pub const MAX_CAMERAS: usize = 8;
