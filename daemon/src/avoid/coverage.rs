@@ -119,12 +119,7 @@ impl Coverage {
     /// Bins seen by the cameras marked healthy (missing entries count as lost).
     pub fn seen_bins(&self, healthy: &[bool]) -> BinMask {
         let mut union = CellMask::default();
-        for (cells, _) in self
-            .cells
-            .iter()
-            .zip(healthy.iter())
-            .filter(|(_, ok)| **ok)
-        {
+        for (cells, _) in self.cells.iter().zip(healthy.iter()).filter(|(_, ok)| **ok) {
             union.or(cells);
         }
         union.bins()

@@ -44,7 +44,10 @@ pub fn direction(bearing_deg: f32, elevation_deg: f32) -> [f32; 3] {
 /// Bearing and elevation in degrees of an FRD vector (bearing in [0, 360)).
 pub fn angles(v: [f32; 3]) -> (f32, f32) {
     let h = v[0].hypot(v[1]);
-    (wrap_360(v[1].atan2(v[0]).to_degrees()), (-v[2]).atan2(h).to_degrees())
+    (
+        wrap_360(v[1].atan2(v[0]).to_degrees()),
+        (-v[2]).atan2(h).to_degrees(),
+    )
 }
 
 /// Body FRD vector into the level frame (yaw kept, roll and pitch removed).
@@ -106,14 +109,22 @@ mod tests {
     #[test]
     fn pitch_up_lowers_forward_targets() {
         // Nose up 10°: a point 10° below the body x axis lies on the horizon.
-        let att = Attitude { roll_rad: 0.0, pitch_rad: 10f32.to_radians(), yaw_rad: 0.0 };
+        let att = Attitude {
+            roll_rad: 0.0,
+            pitch_rad: 10f32.to_radians(),
+            yaw_rad: 0.0,
+        };
         let (b, e) = level_angles(0.0, -10.0, Some(&att));
         assert!(close(b, 0.0, 1e-3) && close(e, 0.0, 1e-3), "{b} {e}");
     }
 
     #[test]
     fn roll_right_lowers_right_side() {
-        let att = Attitude { roll_rad: 20f32.to_radians(), pitch_rad: 0.0, yaw_rad: 0.0 };
+        let att = Attitude {
+            roll_rad: 20f32.to_radians(),
+            pitch_rad: 0.0,
+            yaw_rad: 0.0,
+        };
         let (b, e) = level_angles(90.0, 0.0, Some(&att));
         assert!(close(b, 90.0, 1e-3) && close(e, -20.0, 1e-3), "{b} {e}");
     }

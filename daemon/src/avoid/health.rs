@@ -166,7 +166,10 @@ impl HealthMonitor {
         let p = &self.params;
         for (i, s) in input.stages.iter().enumerate() {
             let stalled = match s.last_progress_s {
-                Some(t) => !(input.now_s - t <= p.stage_stall_s),
+                Some(t) => {
+                    let idle = input.now_s - t;
+                    idle.is_nan() || idle > p.stage_stall_s
+                }
                 None => !booting,
             };
             if stalled {
@@ -174,7 +177,7 @@ impl HealthMonitor {
             }
         }
         match input.frame_set_age_s {
-            Some(a) if !(a <= p.stale_after_s) => return Some(Cause::FrameSetStale),
+            Some(a) if a.is_nan() || a > p.stale_after_s => return Some(Cause::FrameSetStale),
             None if !booting => return Some(Cause::FrameSetStale),
             _ => {}
         }
@@ -184,7 +187,7 @@ impl HealthMonitor {
             }
         }
         match input.detector_latency_ms {
-            Some(l) if !(l <= p.max_detector_latency_ms) => Some(Cause::DetectorSlow),
+            Some(l) if l.is_nan() || l > p.max_detector_latency_ms => Some(Cause::DetectorSlow),
             _ => None,
         }
     }

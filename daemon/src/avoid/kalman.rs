@@ -31,7 +31,7 @@ pub(crate) fn polar_cov(range: f64, bearing_rad: f64, sigma_r: f64, sigma_b_rad:
 
 fn inv2(m: &M2) -> Option<M2> {
     let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-    if !(det.abs() > 1e-12) {
+    if det.is_nan() || det.abs() <= 1e-12 {
         return None;
     }
     Some([
@@ -57,7 +57,7 @@ impl Kf {
 
     /// Advance by `dt` with the vehicle moving at `v_vehicle` (level frame).
     pub fn predict(&mut self, dt: f64, v_vehicle: [f64; 2], accel_var: f64) {
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return;
         }
         self.x[0] += (self.x[2] - v_vehicle[0]) * dt;
@@ -68,10 +68,9 @@ impl Kf {
             row[0] += dt * row[2];
             row[1] += dt * row[3];
         }
-        for c in 0..4 {
-            p[0][c] += dt * p[2][c];
-            p[1][c] += dt * p[3][c];
-        }
+        let (r2, r3) = (p[2], p[3]);
+        p[0].iter_mut().zip(r2).for_each(|(v, b)| *v += dt * b);
+        p[1].iter_mut().zip(r3).for_each(|(v, b)| *v += dt * b);
         let (q11, q12, q22) = (dt.powi(4) / 4.0, dt.powi(3) / 2.0, dt * dt);
         for a in 0..2 {
             p[a][a] += q11 * accel_var;
@@ -123,7 +122,8 @@ impl Kf {
         let (y, s) = self.innovation(z, r);
         match inv2(&s) {
             Some(si) => {
-                y[0] * (si[0][0] * y[0] + si[0][1] * y[1]) + y[1] * (si[1][0] * y[0] + si[1][1] * y[1])
+                y[0] * (si[0][0] * y[0] + si[0][1] * y[1])
+                    + y[1] * (si[1][0] * y[0] + si[1][1] * y[1])
             }
             None => f64::INFINITY,
         }
@@ -145,9 +145,8 @@ impl Kf {
         // P −= K H P, H P being the first two rows of P.
         let hp = [self.p[0], self.p[1]];
         for (i, krow) in k.iter().enumerate() {
-            for j in 0..4 {
-                self.p[i][j] -= krow[0] * hp[0][j] + krow[1] * hp[1][j];
-            }
+            let row = self.p[i].iter_mut().zip(hp[0]).zip(hp[1]);
+            row.for_each(|((v, a), b)| *v -= krow[0] * a + krow[1] * b);
         }
         // Keep P symmetric against rounding drift.
         for i in 0..4 {
@@ -192,7 +191,11 @@ mod tests {
         let mut kf = Kf::new([10.0, 0.0], &R, 1.0);
         kf.rotate(90f64.to_radians());
         // The vehicle turned right 90°: the obstacle is now on its left.
-        assert!(kf.x[0].abs() < 1e-9 && (kf.x[1] + 10.0).abs() < 1e-9, "{:?}", kf.x);
+        assert!(
+            kf.x[0].abs() < 1e-9 && (kf.x[1] + 10.0).abs() < 1e-9,
+            "{:?}",
+            kf.x
+        );
         assert!((kf.p[0][0] - 0.04).abs() < 1e-12 && (kf.p[2][2] - 1.0).abs() < 1e-12);
     }
 

@@ -11,13 +11,13 @@
 pub mod coverage;
 pub mod geometry;
 pub mod health;
+mod kalman;
 pub mod offboard;
 pub mod pipeline;
 pub mod range;
 pub mod report;
 pub mod sectors;
 pub mod tracker;
-mod kalman;
 mod types;
 
 pub use coverage::{BinMask, Coverage, CoverageError};

@@ -117,7 +117,10 @@ impl Planner {
             .and_then(|a| a.fresh(age))
             .map(|a| a.yaw_rad)
             .filter(|y| y.is_finite());
-        let desired = match (state.setpoint_velocity_ned_mps.and_then(|v| v.fresh(age)), yaw) {
+        let desired = match (
+            state.setpoint_velocity_ned_mps.and_then(|v| v.fresh(age)),
+            yaw,
+        ) {
             (Some(v), Some(y)) => Some(ned_to_level(v, y)),
             _ => p.cruise_velocity_mps,
         };

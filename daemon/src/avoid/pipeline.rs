@@ -132,11 +132,18 @@ impl Avoider {
                 let _ = self.obstacles.push(r);
             }
         }
-        let stats = self.tracker.update(input.t_s, &self.obstacles, &input.vehicle);
+        let stats = self
+            .tracker
+            .update(input.t_s, &self.obstacles, &input.vehicle);
         out.dropped += stats.dropped;
         out.seen = self.coverage.seen_bins(input.cameras_ok);
         self.last_t_s = Some(input.t_s);
-        out.sectors = build(&self.sector, &self.tracker, out.seen, Some(age(input.now_s, input.t_s)));
+        out.sectors = build(
+            &self.sector,
+            &self.tracker,
+            out.seen,
+            Some(age(input.now_s, input.t_s)),
+        );
         &self.out
     }
 

@@ -59,7 +59,12 @@ pub struct RangeParams {
 impl RangeParams {
     pub fn from_airframe(a: &Airframe) -> Self {
         Self {
-            class_height_m: a.detector.class_height_m.iter().map(|&h| h as f32).collect(),
+            class_height_m: a
+                .detector
+                .class_height_m
+                .iter()
+                .map(|&h| h as f32)
+                .collect(),
             ..Self::default()
         }
     }
@@ -110,7 +115,7 @@ impl RangeParams {
     /// the box from `bottom` to `top` (level elevations, degrees).
     fn by_class_height(&self, class_id: u16, top: f32, bottom: f32) -> Option<(f32, f32)> {
         let span = top.to_radians().tan() - bottom.to_radians().tan();
-        if !(span > 1e-4) {
+        if span.is_nan() || span <= 1e-4 {
             return None;
         }
         let d = self.height_of(class_id) / span;
@@ -128,7 +133,10 @@ impl RangeParams {
         let t = dep.to_radians();
         let d = hag_m / t.tan();
         let sh = self.hag_sigma_m + self.hag_rel_sigma * hag_m;
-        let st = self.attitude_sigma_deg.hypot(self.edge_sigma_deg).to_radians();
+        let st = self
+            .attitude_sigma_deg
+            .hypot(self.edge_sigma_deg)
+            .to_radians();
         let sigma = (sh / t.tan()).hypot(hag_m * st / (t.sin() * t.sin()));
         Some((d, sigma))
     }
@@ -172,12 +180,17 @@ mod tests {
     }
 
     fn params() -> RangeParams {
-        RangeParams { class_height_m: vec![1.7, 1.5], ..RangeParams::default() }
+        RangeParams {
+            class_height_m: vec![1.7, 1.5],
+            ..RangeParams::default()
+        }
     }
 
     #[test]
     fn class_height_range_is_exact_for_exact_boxes() {
-        let r = params().range(&det(0, 8.0, 1.7, 1.0), &VehicleState::default()).unwrap();
+        let r = params()
+            .range(&det(0, 8.0, 1.7, 1.0), &VehicleState::default())
+            .unwrap();
         assert!((r.range_m - 8.0).abs() < 0.01, "{r:?}");
         assert_eq!(r.method, RangeMethod::ClassHeight);
         assert!(r.sigma_m > 1.0 && r.sigma_m < 3.0, "{}", r.sigma_m);
@@ -185,7 +198,9 @@ mod tests {
 
     #[test]
     fn unknown_class_uses_default_height() {
-        let r = params().range(&det(77, 5.0, 1.0, 0.5), &VehicleState::default()).unwrap();
+        let r = params()
+            .range(&det(77, 5.0, 1.0, 0.5), &VehicleState::default())
+            .unwrap();
         assert!((r.range_m - 5.0).abs() < 0.01, "{r:?}");
     }
 
@@ -197,7 +212,9 @@ mod tests {
             height_above_ground_m: Some(Aged::new(2.0, 0.0)),
             ..VehicleState::default()
         };
-        let r = params().range(&det(0, 6.0, 1.7 * 0.6, 2.0), &state).unwrap();
+        let r = params()
+            .range(&det(0, 6.0, 1.7 * 0.6, 2.0), &state)
+            .unwrap();
         assert_eq!(r.method, RangeMethod::GroundPlane);
         assert!((r.range_m - 6.0).abs() < 0.01, "{r:?}");
     }
@@ -222,7 +239,11 @@ mod tests {
         d.elevation_deg += 5.0;
         let state = VehicleState {
             attitude: Some(Aged::new(
-                Attitude { roll_rad: 0.0, pitch_rad: (-5f32).to_radians(), yaw_rad: 0.0 },
+                Attitude {
+                    roll_rad: 0.0,
+                    pitch_rad: (-5f32).to_radians(),
+                    yaw_rad: 0.0,
+                },
                 0.0,
             )),
             height_above_ground_m: Some(Aged::new(2.0, 0.0)),

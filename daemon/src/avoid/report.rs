@@ -99,7 +99,10 @@ mod tests {
         };
         let mut unknown = r;
         unknown.detection.class_id = 9;
-        let dets = [DetectionReport::new(&r, &classes), DetectionReport::new(&unknown, &classes)];
+        let dets = [
+            DetectionReport::new(&r, &classes),
+            DetectionReport::new(&unknown, &classes),
+        ];
         let mut map = SectorMap([2001; 72]);
         map.0[8] = 800;
         map.0[71] = u16::MAX;

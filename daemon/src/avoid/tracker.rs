@@ -320,7 +320,11 @@ impl Tracker {
 }
 
 fn measured_half_width(d: &RangedDetection) -> f32 {
-    d.range_m * (d.detection.width_deg.max(0.0) / 2.0).min(89.0).to_radians().tan()
+    d.range_m
+        * (d.detection.width_deg.max(0.0) / 2.0)
+            .min(89.0)
+            .to_radians()
+            .tan()
 }
 
 /// Recompute the public snapshot of a slot from its filter.

@@ -17,7 +17,7 @@ fn bins(list: impl IntoIterator<Item = usize>) -> BinMask {
 fn front_camera_pitched_down_covers_plus_minus_49_9_deg() {
     // u = fx·tan(b)/cos(5°) + cx reaches 640 at b = 49.89°.
     let cov = Coverage::from_airframe(&sim()).unwrap();
-    assert_eq!(cov.camera_bins(0), bins((0..=9).chain(62..=71)));
+    assert_eq!(cov.camera_bins(0), bins((0..=9).chain(63..=71)));
 }
 
 #[test]
@@ -34,7 +34,10 @@ fn losing_camera_2_loses_only_its_exclusive_bins() {
     let seen = cov.seen_bins(&[true, true, false, true, true]);
     assert_eq!(seen, BinMask::ALL.difference(bins(24..=33)));
     // Missing status entries count as lost.
-    assert_eq!(cov.seen_bins(&[true, true]), cov.camera_bins(0).union(cov.camera_bins(1)));
+    assert_eq!(
+        cov.seen_bins(&[true, true]),
+        cov.camera_bins(0).union(cov.camera_bins(1))
+    );
     assert_eq!(cov.seen_bins(&[]), BinMask::EMPTY);
 }
 

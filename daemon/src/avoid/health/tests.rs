@@ -12,7 +12,10 @@ fn monitor() -> HealthMonitor {
 }
 
 fn stages(t: Option<f64>) -> [StageLiveness; 3] {
-    ["capture", "stitch", "detect"].map(|name| StageLiveness { name, last_progress_s: t })
+    ["capture", "stitch", "detect"].map(|name| StageLiveness {
+        name,
+        last_progress_s: t,
+    })
 }
 
 fn input<'a>(now_s: f64, st: &'a [StageLiveness], cams: &'a [bool]) -> HealthInput<'a> {
@@ -29,12 +32,18 @@ fn input<'a>(now_s: f64, st: &'a [StageLiveness], cams: &'a [bool]) -> HealthInp
 fn boot_then_active() {
     let mut m = monitor();
     let none = stages(None);
-    let inp = HealthInput { frame_set_age_s: None, ..input(0.0, &none, &[true; 3]) };
+    let inp = HealthInput {
+        frame_set_age_s: None,
+        ..input(0.0, &none, &[true; 3])
+    };
     assert_eq!(m.update(&inp), None);
     assert_eq!(m.status(), Status::Boot);
     let up = stages(Some(1.0));
     let ch = m.update(&input(1.0, &up, &[true; 3])).unwrap();
-    assert_eq!((ch.from, ch.to, ch.cause), (Status::Boot, Status::Active, Cause::AllHealthy));
+    assert_eq!(
+        (ch.from, ch.to, ch.cause),
+        (Status::Boot, Status::Active, Cause::AllHealthy)
+    );
     assert_eq!(ch.reason.as_str(), "all stages healthy");
     // No change, no event.
     assert_eq!(m.update(&input(1.1, &up, &[true; 3])), None);
@@ -46,7 +55,10 @@ fn camera_loss_is_critical_and_recovers() {
     let up = stages(Some(0.0));
     m.update(&input(0.0, &up, &[true; 3]));
     let ch = m.update(&input(0.1, &up, &[true, true, false])).unwrap();
-    assert_eq!((ch.to, ch.cause), (Status::Critical, Cause::CameraLost { camera: 2 }));
+    assert_eq!(
+        (ch.to, ch.cause),
+        (Status::Critical, Cause::CameraLost { camera: 2 })
+    );
     assert_eq!(ch.reason.as_str(), "camera 2 (rear) lost");
     // A short status slice counts the missing cameras as lost too.
     assert_eq!(m.update(&input(0.2, &up, &[true, true])), None);
@@ -66,7 +78,10 @@ fn stalled_stage_and_stale_frames_are_critical() {
     assert_eq!(ch.reason.as_str(), "stage detect stalled 2.5 s");
 
     let fresh = stages(Some(3.1));
-    let stale = HealthInput { frame_set_age_s: Some(0.45), ..input(3.1, &fresh, &[true; 3]) };
+    let stale = HealthInput {
+        frame_set_age_s: Some(0.45),
+        ..input(3.1, &fresh, &[true; 3])
+    };
     let ch = m.update(&stale).unwrap();
     assert_eq!((ch.to, ch.cause), (Status::Critical, Cause::FrameSetStale));
     assert_eq!(ch.reason.as_str(), "frame set stale 450 ms");
@@ -77,7 +92,10 @@ fn slow_detector_is_critical() {
     let mut m = monitor();
     let up = stages(Some(0.0));
     m.update(&input(0.0, &up, &[true; 3]));
-    let slow = HealthInput { detector_latency_ms: Some(420.0), ..input(0.1, &up, &[true; 3]) };
+    let slow = HealthInput {
+        detector_latency_ms: Some(420.0),
+        ..input(0.1, &up, &[true; 3])
+    };
     let ch = m.update(&slow).unwrap();
     assert_eq!(ch.cause, Cause::DetectorSlow);
     assert_eq!(ch.reason.as_str(), "detector latency 420 ms > 300 ms");
@@ -91,7 +109,14 @@ fn boot_problems_wait_for_the_timeout() {
     assert_eq!(m.update(&input(9.0, &up, &[true, false, true])), None);
     let st = stages(Some(10.5));
     let ch = m.update(&input(10.5, &st, &[true, false, true])).unwrap();
-    assert_eq!((ch.from, ch.to, ch.cause), (Status::Boot, Status::Critical, Cause::CameraLost { camera: 1 }));
+    assert_eq!(
+        (ch.from, ch.to, ch.cause),
+        (
+            Status::Boot,
+            Status::Critical,
+            Cause::CameraLost { camera: 1 }
+        )
+    );
 
     let mut m = monitor();
     let none = stages(None);
@@ -102,7 +127,10 @@ fn boot_problems_wait_for_the_timeout() {
 
 #[test]
 fn status_names_follow_the_contract() {
-    assert_eq!(serde_json::to_string(&Status::Critical).unwrap(), "\"CRITICAL\"");
+    assert_eq!(
+        serde_json::to_string(&Status::Critical).unwrap(),
+        "\"CRITICAL\""
+    );
     assert_eq!(Status::Boot.name(), "BOOT");
     assert_eq!(Status::Active.name(), "ACTIVE");
 }

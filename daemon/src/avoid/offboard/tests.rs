@@ -32,14 +32,18 @@ fn close(a: [f32; 3], b: [f32; 3]) -> bool {
 
 #[test]
 fn free_path_passes_cruise_through() {
-    let c = Planner::new(P).plan(&clear(), [], &VehicleState::default()).unwrap();
+    let c = Planner::new(P)
+        .plan(&clear(), [], &VehicleState::default())
+        .unwrap();
     assert_eq!(c.mode, SetpointMode::Clear);
     assert!(close(c.velocity_mps, [2.0, 0.0, 0.0]), "{c:?}");
 }
 
 #[test]
 fn far_obstacle_ahead_does_not_block() {
-    let c = Planner::new(P).plan(&with(70..=74, 800), [], &VehicleState::default()).unwrap();
+    let c = Planner::new(P)
+        .plan(&with(70..=74, 800), [], &VehicleState::default())
+        .unwrap();
     assert_eq!((c.mode, c.heading_deg), (SetpointMode::Clear, 0.0));
 }
 
@@ -47,7 +51,9 @@ fn far_obstacle_ahead_does_not_block() {
 fn near_obstacle_ahead_turns_away_and_slows() {
     // Bins 70..=74 (350°..10°) at 3 m; clearance max(0.95, 2 m/s · 2 s) = 4 m.
     // 15° still touches bin 2; 20° (bins 3..=5) is the nearest free bearing.
-    let c = Planner::new(P).plan(&with(70..=74, 300), [], &VehicleState::default()).unwrap();
+    let c = Planner::new(P)
+        .plan(&with(70..=74, 300), [], &VehicleState::default())
+        .unwrap();
     assert_eq!((c.mode, c.heading_deg), (SetpointMode::Avoid, 20.0));
     let v = 2.0 * (3.0 - 0.95) / 6.0;
     let (s, co) = 20f32.to_radians().sin_cos();
@@ -57,13 +63,24 @@ fn near_obstacle_ahead_turns_away_and_slows() {
 #[test]
 fn boxed_in_or_blind_hovers() {
     let mut pl = Planner::new(P);
-    let boxed = pl.plan(&with(0..NUM_BINS, 300), [], &VehicleState::default()).unwrap();
-    assert_eq!((boxed.mode, boxed.velocity_mps), (SetpointMode::Hover, [0.0; 3]));
+    let boxed = pl
+        .plan(&with(0..NUM_BINS, 300), [], &VehicleState::default())
+        .unwrap();
+    assert_eq!(
+        (boxed.mode, boxed.velocity_mps),
+        (SetpointMode::Hover, [0.0; 3])
+    );
     // Unknown is never free.
-    let blind = pl.plan(&SectorMap::UNKNOWN, [], &VehicleState::default()).unwrap();
+    let blind = pl
+        .plan(&SectorMap::UNKNOWN, [], &VehicleState::default())
+        .unwrap();
     assert_eq!(blind.mode, SetpointMode::Hover);
     // Free only beyond the guide angle: hover rather than turn further.
-    let wide = pl.plan(&with((0..=13).chain(59..72), 300), [], &VehicleState::default());
+    let wide = pl.plan(
+        &with((0..=13).chain(59..72), 300),
+        [],
+        &VehicleState::default(),
+    );
     assert_eq!(wide.unwrap().mode, SetpointMode::Hover);
 }
 
@@ -83,33 +100,57 @@ fn ttc_slows_down() {
         half_width_deg: 5.0,
         ttc_s: Some(2.0),
     };
-    let c = Planner::new(P).plan(&clear(), [&track], &VehicleState::default()).unwrap();
+    let c = Planner::new(P)
+        .plan(&clear(), [&track], &VehicleState::default())
+        .unwrap();
     assert_eq!(c.mode, SetpointMode::Avoid);
     assert!(close(c.velocity_mps, [2.0 / 3.0, 0.0, 0.0]), "{c:?}");
 }
 
 #[test]
 fn clamps_to_airframe_limits() {
-    let p = OffboardParams { cruise_velocity_mps: Some([5.0, 0.0, 3.0]), ..P };
-    let c = Planner::new(p).plan(&clear(), [], &VehicleState::default()).unwrap();
+    let p = OffboardParams {
+        cruise_velocity_mps: Some([5.0, 0.0, 3.0]),
+        ..P
+    };
+    let c = Planner::new(p)
+        .plan(&clear(), [], &VehicleState::default())
+        .unwrap();
     assert!(close(c.velocity_mps, [2.0, 0.0, 1.0]), "{c:?}");
 }
 
 #[test]
 fn rejects_non_finite_and_hovers_without_input() {
-    let p = OffboardParams { cruise_velocity_mps: Some([f32::NAN, 0.0, 0.0]), ..P };
+    let p = OffboardParams {
+        cruise_velocity_mps: Some([f32::NAN, 0.0, 0.0]),
+        ..P
+    };
     let e = Planner::new(p).plan(&clear(), [], &VehicleState::default());
     assert_eq!(e, Err(PlanError::NonFinite("desired velocity")));
-    let p = OffboardParams { cruise_velocity_mps: None, ..P };
-    let c = Planner::new(p).plan(&clear(), [], &VehicleState::default()).unwrap();
+    let p = OffboardParams {
+        cruise_velocity_mps: None,
+        ..P
+    };
+    let c = Planner::new(p)
+        .plan(&clear(), [], &VehicleState::default())
+        .unwrap();
     assert_eq!(c.mode, SetpointMode::Hover);
 }
 
 #[test]
 fn autopilot_setpoint_in_local_ned() {
-    let p = OffboardParams { frame: SetpointFrame::LocalNed, ..P };
+    let p = OffboardParams {
+        frame: SetpointFrame::LocalNed,
+        ..P
+    };
     let east = VehicleState {
-        attitude: Some(Aged::new(Attitude { yaw_rad: 90f32.to_radians(), ..Attitude::LEVEL }, 0.0)),
+        attitude: Some(Aged::new(
+            Attitude {
+                yaw_rad: 90f32.to_radians(),
+                ..Attitude::LEVEL
+            },
+            0.0,
+        )),
         setpoint_velocity_ned_mps: Some(Aged::new([1.0, 0.0, 0.0], 0.0)),
         ..VehicleState::default()
     };
@@ -125,6 +166,12 @@ fn autopilot_setpoint_in_local_ned() {
     assert!(c.velocity_mps[0] > 0.0 && c.velocity_mps[1] > 0.0, "{c:?}");
     assert!(c.velocity_mps[0] > c.velocity_mps[1], "{c:?}");
     // Without attitude a local-NED setpoint cannot be expressed: hover.
-    let blind = VehicleState { attitude: None, ..east };
-    assert_eq!(Planner::new(p).plan(&map, [], &blind).unwrap().mode, SetpointMode::Hover);
+    let blind = VehicleState {
+        attitude: None,
+        ..east
+    };
+    assert_eq!(
+        Planner::new(p).plan(&map, [], &blind).unwrap().mode,
+        SetpointMode::Hover
+    );
 }

@@ -8,12 +8,20 @@ const P: SectorParams = SectorParams {
 };
 
 fn ob(bearing_deg: f32, range_m: f32, half_width_deg: f32) -> SectorObstacle {
-    SectorObstacle { bearing_deg, range_m, half_width_deg }
+    SectorObstacle {
+        bearing_deg,
+        range_m,
+        half_width_deg,
+    }
 }
 
 /// Bins that differ from the clear value, as (bin, cm).
 fn painted(m: &SectorMap) -> Vec<(usize, u16)> {
-    m.0.iter().copied().enumerate().filter(|&(_, d)| d != 2001).collect()
+    m.0.iter()
+        .copied()
+        .enumerate()
+        .filter(|&(_, d)| d != 2001)
+        .collect()
 }
 
 #[test]
@@ -39,20 +47,40 @@ fn obstacle_just_left_of_zero() {
 
 #[test]
 fn overlapping_obstacles_keep_the_minimum() {
-    let m = P.build([ob(40.0, 8.0, 2.0), ob(50.0, 4.0, 0.0)], BinMask::ALL, Some(0.1));
+    let m = P.build(
+        [ob(40.0, 8.0, 2.0), ob(50.0, 4.0, 0.0)],
+        BinMask::ALL,
+        Some(0.1),
+    );
     // 40°/8 m: half 6.64 → bins 7, 8, 9. 50°/4 m: half 9.23 → bins 8..=12.
     assert_eq!(
         painted(&m),
-        vec![(7, 800), (8, 400), (9, 400), (10, 400), (11, 400), (12, 400)]
+        vec![
+            (7, 800),
+            (8, 400),
+            (9, 400),
+            (10, 400),
+            (11, 400),
+            (12, 400)
+        ]
     );
 }
 
 #[test]
 fn bin_edges_follow_the_half_open_intervals() {
-    let p = SectorParams { inflation_m: 0.0, ..P };
+    let p = SectorParams {
+        inflation_m: 0.0,
+        ..P
+    };
     // 2.5° belongs to bin 1, not bin 0.
-    assert_eq!(painted(&p.build([ob(2.5, 3.0, 0.0)], BinMask::ALL, Some(0.0))), vec![(1, 300)]);
-    assert_eq!(painted(&p.build([ob(2.49, 3.0, 0.0)], BinMask::ALL, Some(0.0))), vec![(0, 300)]);
+    assert_eq!(
+        painted(&p.build([ob(2.5, 3.0, 0.0)], BinMask::ALL, Some(0.0))),
+        vec![(1, 300)]
+    );
+    assert_eq!(
+        painted(&p.build([ob(2.49, 3.0, 0.0)], BinMask::ALL, Some(0.0))),
+        vec![(0, 300)]
+    );
     // An obstacle whose right edge sits exactly on 7.5° reaches bin 2.
     assert_eq!(
         painted(&p.build([ob(5.0, 3.0, 2.5)], BinMask::ALL, Some(0.0))),
@@ -80,19 +108,29 @@ fn unseen_bins_stay_unknown_even_with_obstacles() {
         m
     });
     let m = P.build([ob(40.0, 8.0, 2.0)], seen, Some(0.0));
-    assert_eq!((m.0[7], m.0[8], m.0[9], m.0[10]), (800, u16::MAX, 800, 2001));
+    assert_eq!(
+        (m.0[7], m.0[8], m.0[9], m.0[10]),
+        (800, u16::MAX, 800, 2001)
+    );
 }
 
 #[test]
 fn stale_or_missing_frames_are_all_unknown() {
     assert_eq!(P.build([], BinMask::ALL, Some(0.31)), SectorMap::UNKNOWN);
     assert_eq!(P.build([], BinMask::ALL, None), SectorMap::UNKNOWN);
-    assert_eq!(P.build([], BinMask::ALL, Some(f32::NAN)), SectorMap::UNKNOWN);
+    assert_eq!(
+        P.build([], BinMask::ALL, Some(f32::NAN)),
+        SectorMap::UNKNOWN
+    );
     assert_eq!(P.build([], BinMask::ALL, Some(0.3)).0[0], 2001);
 }
 
 #[test]
 fn non_finite_obstacles_are_ignored() {
-    let m = P.build([ob(f32::NAN, 5.0, 1.0), ob(10.0, f32::INFINITY, 1.0)], BinMask::ALL, Some(0.0));
+    let m = P.build(
+        [ob(f32::NAN, 5.0, 1.0), ob(10.0, f32::INFINITY, 1.0)],
+        BinMask::ALL,
+        Some(0.0),
+    );
     assert!(painted(&m).is_empty());
 }

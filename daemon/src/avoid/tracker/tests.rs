@@ -40,12 +40,19 @@ fn confirms_after_n_hits_and_keeps_its_id() {
     }
     let tr = t.confirmed().next().unwrap();
     assert_eq!(tr.id, 1);
-    assert!((tr.range_m - 8.0).abs() < 0.1 && (tr.bearing_deg - 40.0).abs() < 0.5, "{tr:?}");
+    assert!(
+        (tr.range_m - 8.0).abs() < 0.1 && (tr.bearing_deg - 40.0).abs() < 0.5,
+        "{tr:?}"
+    );
 }
 
 #[test]
 fn tentative_dies_on_a_miss_confirmed_coasts() {
-    let p = TrackerParams { confirm_hits: 2, coast_misses: 3, ..TrackerParams::default() };
+    let p = TrackerParams {
+        confirm_hits: 2,
+        coast_misses: 3,
+        ..TrackerParams::default()
+    };
     let mut t = Tracker::new(p);
     let s = VehicleState::default();
     t.update(0.0, &[ranged(0, 10.0, 5.0)], &s);
@@ -66,7 +73,11 @@ fn tentative_dies_on_a_miss_confirmed_coasts() {
 fn separate_obstacles_and_classes_get_separate_tracks() {
     let mut t = Tracker::new(TrackerParams::default());
     let s = VehicleState::default();
-    let dets = [ranged(0, 40.0, 8.0), ranged(2, 200.0, 15.0), ranged(2, 40.0, 8.0)];
+    let dets = [
+        ranged(0, 40.0, 8.0),
+        ranged(2, 200.0, 15.0),
+        ranged(2, 40.0, 8.0),
+    ];
     for k in 0..3 {
         t.update(k as f64 * 0.1, &dets, &s);
     }
@@ -96,7 +107,10 @@ fn ttc_uses_vehicle_velocity() {
         t.update(k as f64 * 0.1, &[ranged(0, 0.0, r)], &s);
     }
     let ttc = t.confirmed().next().unwrap().ttc_s.unwrap();
-    assert!((ttc - truth).abs() / truth < 0.05, "ttc {ttc} truth {truth}");
+    assert!(
+        (ttc - truth).abs() / truth < 0.05,
+        "ttc {ttc} truth {truth}"
+    );
 }
 
 #[test]
@@ -113,7 +127,13 @@ fn receding_obstacle_has_no_ttc() {
 fn yaw_turn_moves_tracks_in_the_level_frame() {
     let mut t = Tracker::new(TrackerParams::default());
     let yawed = |deg: f32| VehicleState {
-        attitude: Some(Aged::new(Attitude { yaw_rad: deg.to_radians(), ..Attitude::LEVEL }, 0.0)),
+        attitude: Some(Aged::new(
+            Attitude {
+                yaw_rad: deg.to_radians(),
+                ..Attitude::LEVEL
+            },
+            0.0,
+        )),
         ..VehicleState::default()
     };
     t.update(0.0, &[ranged(0, 40.0, 8.0)], &yawed(0.0));
