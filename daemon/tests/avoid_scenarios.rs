@@ -4,7 +4,9 @@
 mod avoid_support;
 
 use avoid_support::*;
-use halo::avoid::{Avoider, DetectionReport, FrameSetInput, ReplayLine, Status};
+use halo::avoid::{
+    Aged, Attitude, Avoider, DetectionReport, FrameSetInput, RangeMethod, ReplayLine, Status,
+};
 
 const HZ: f64 = 10.0;
 
@@ -142,4 +144,44 @@ fn replay_line_for_a_frame_set() {
     assert!((r - 8.0).abs() < 1.0, "{r}");
     assert_eq!(v["obstacle_distance_cm"].as_array().unwrap().len(), 72);
     assert_eq!(v["status"], "ACTIVE");
+}
+
+#[test]
+fn tilted_vehicle_keeps_sectors_level() {
+    // Nose up 8°, right wing down 5°: uncompensated, the person's feet would sit
+    // ~6° lower and the ground plane would put it at ~5 m instead of 8 m.
+    let att = Attitude {
+        roll_rad: 5f32.to_radians(),
+        pitch_rad: 8f32.to_radians(),
+        yaw_rad: 0.0,
+    };
+    let a = sim_airframe();
+    let mut av = Avoider::from_airframe(&a).unwrap();
+    let mut st = state(1.5, [0.0; 3]);
+    st.attitude = Some(Aged::new(att, 0.01));
+    let d = detect_tilted(&person(40.0, 8.0), 1.5, &att);
+    assert!(
+        angle_between(d.bearing_deg, 40.0) > 1.0,
+        "tilt moves the body bearing: {d:?}"
+    );
+    for f in 0..5 {
+        let t = f as f64 * 0.1;
+        av.process(&FrameSetInput {
+            frame: f,
+            t_s: t,
+            now_s: t,
+            detections: &[d],
+            cameras_ok: &[true; 5],
+            vehicle: st,
+        });
+    }
+    let r = av.output().ranged[0];
+    assert_eq!(r.method, RangeMethod::GroundPlane);
+    // The box is axis-aligned in body angles, so under roll its bottom edge is
+    // not exactly below the feet: a few percent.
+    assert!(
+        (r.range_m - 8.0).abs() < 0.3 && angle_between(r.bearing_deg, 40.0) < 0.1,
+        "{r:?}"
+    );
+    assert_obstacle(&av.output().sectors.0, 8, 800.0, 20.0, 40.0);
 }

@@ -96,3 +96,36 @@ pub fn angle_between(a: f32, b: f32) -> f32 {
     let d = (a - b).rem_euclid(360.0);
     d.min(360.0 - d)
 }
+
+/// Level-frame angles to body angles for a vehicle at `att` (inverse of the
+/// daemon's compensation, written out independently: Rx(−roll)·Ry(−pitch)).
+pub fn level_to_body(bearing_deg: f32, elevation_deg: f32, att: &Attitude) -> (f32, f32) {
+    let (sb, cb) = bearing_deg.to_radians().sin_cos();
+    let (se, ce) = elevation_deg.to_radians().sin_cos();
+    let v = [ce * cb, ce * sb, -se];
+    let (sp, cp) = (-att.pitch_rad).sin_cos();
+    let v = [cp * v[0] + sp * v[2], v[1], -sp * v[0] + cp * v[2]];
+    let (sr, cr) = (-att.roll_rad).sin_cos();
+    let v = [v[0], cr * v[1] - sr * v[2], sr * v[1] + cr * v[2]];
+    let b = v[1].atan2(v[0]).to_degrees().rem_euclid(360.0);
+    (b, (-v[2]).atan2(v[0].hypot(v[1])).to_degrees())
+}
+
+/// [`detect`] for a vehicle tilted by `att`: the box as the body-fixed cameras see it.
+pub fn detect_tilted(o: &Obstacle, cam_h_m: f32, att: &Attitude) -> Detection {
+    let level = detect(o, cam_h_m, 0.0, &mut Noise::new(0));
+    let (b, centre) = level_to_body(o.bearing_deg, level.elevation_deg, att);
+    let (_, bottom) = level_to_body(o.bearing_deg, level.bottom_elevation_deg, att);
+    let (_, top) = level_to_body(
+        o.bearing_deg,
+        level.bottom_elevation_deg + level.height_deg,
+        att,
+    );
+    Detection {
+        bearing_deg: b,
+        elevation_deg: centre,
+        bottom_elevation_deg: bottom,
+        height_deg: top - bottom,
+        ..level
+    }
+}

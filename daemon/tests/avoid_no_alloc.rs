@@ -1,0 +1,113 @@
+//! The per-frame path (process, sectors_at, plan, health) allocates nothing.
+//! A counting global allocator; one test in this binary so no other thread allocates.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod avoid_support;
+
+use avoid_support::*;
+use halo::avoid::{Avoider, FrameSetInput, HealthInput, HealthMonitor, StageLiveness};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator unchanged; only counts calls.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as our caller's.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as our caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as our caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn per_frame_path_does_not_allocate() {
+    let mut a = sim_airframe();
+    a.avoidance.offboard = true;
+    a.avoidance.cruise_velocity_mps = Some([2.0, 0.0, 0.0]);
+    let mut av = Box::new(Avoider::from_airframe(&a).unwrap());
+    let mut health = HealthMonitor::from_airframe(&a);
+    let mut noise = Noise::new(5);
+    // Prepare every input up front: the test must not allocate either.
+    let frames: Vec<Vec<_>> = (0..60)
+        .map(|f| {
+            let r = 12.0 - 0.15 * f as f32;
+            (0..20)
+                .map(|k| {
+                    detect(
+                        &person(k as f32 * 18.0, r + k as f32 * 0.3),
+                        1.5,
+                        0.2,
+                        &mut noise,
+                    )
+                })
+                .collect()
+        })
+        .collect();
+    let cams_all = [true; 5];
+    let cams_lost = [true, true, false, true, true];
+    let st = state(1.5, [1.5, 0.0, 0.0]);
+    let stages = ["capture", "detect"].map(|name| StageLiveness {
+        name,
+        last_progress_s: Some(0.0),
+    });
+
+    COUNTING.store(true, Ordering::SeqCst);
+    let mut changes = 0;
+    for (f, dets) in frames.iter().enumerate() {
+        let t = f as f64 * 0.1;
+        let cams = if (20..30).contains(&f) {
+            &cams_lost
+        } else {
+            &cams_all
+        };
+        av.process(&FrameSetInput {
+            frame: f as u64,
+            t_s: t,
+            now_s: t + 0.04,
+            detections: dets,
+            cameras_ok: cams,
+            vehicle: st,
+        });
+        let _ = av.sectors_at(t + 0.08);
+        let _ = av.plan(t + 0.08, &st);
+        let stages = stages.map(|s| StageLiveness {
+            last_progress_s: Some(t),
+            ..s
+        });
+        let ch = health.update(&HealthInput {
+            now_s: t + 0.04,
+            stages: &stages,
+            frame_set_age_s: Some(0.04),
+            cameras_ok: cams,
+            detector_latency_ms: Some(30.0),
+        });
+        changes += usize::from(ch.is_some());
+    }
+    COUNTING.store(false, Ordering::SeqCst);
+    assert_eq!(ALLOCS.load(Ordering::SeqCst), 0);
+    // The loop did real work: boot → active → critical → active.
+    assert_eq!(changes, 3);
+    assert!(av.tracker().confirmed().count() >= 15);
+}
