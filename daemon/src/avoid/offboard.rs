@@ -122,7 +122,9 @@ impl Planner {
             yaw,
         ) {
             (Some(v), Some(y)) => Some(ned_to_level(v, y)),
-            _ => p.cruise_velocity_mps,
+            // The autopilot wants something we cannot orient: do not guess.
+            (Some(_), None) => return Ok(self.hover(0.0)),
+            (None, _) => p.cruise_velocity_mps,
         };
         let Some(desired) = desired else {
             return Ok(self.hover(0.0));

@@ -175,3 +175,22 @@ fn autopilot_setpoint_in_local_ned() {
         SetpointMode::Hover
     );
 }
+
+#[test]
+fn autopilot_setpoint_without_heading_hovers_instead_of_cruising() {
+    let st = VehicleState {
+        setpoint_velocity_ned_mps: Some(Aged::new([1.0, 0.0, 0.0], 0.0)),
+        ..VehicleState::default()
+    };
+    let c = Planner::new(P).plan(&clear(), [], &st).unwrap();
+    assert_eq!((c.mode, c.velocity_mps), (SetpointMode::Hover, [0.0; 3]));
+    // A stale setpoint is no setpoint: cruise applies.
+    let old = VehicleState {
+        setpoint_velocity_ned_mps: Some(Aged::new([1.0, 0.0, 0.0], 2.0)),
+        ..VehicleState::default()
+    };
+    assert_eq!(
+        Planner::new(P).plan(&clear(), [], &old).unwrap().mode,
+        SetpointMode::Clear
+    );
+}
