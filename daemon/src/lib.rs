@@ -4,6 +4,7 @@
 //! Pure stages (`stitch`, `detect`, `avoid`) take data in and give data out;
 //! [`run`] wires them to the hardware under the [`supervisor`].
 
+pub mod avoid;
 pub mod cli;
 pub mod exit;
 pub mod health;
