@@ -155,6 +155,8 @@ pub struct Detector {
     pub classes: Vec<String>,
     /// Nominal real-world height per class (same order as `classes`), for ranging.
     pub class_height_m: Vec<f64>,
+    /// Height assumed for a class the model reports but the file does not name.
+    pub default_height_m: f64,
     /// Classes that count as obstacles (indices into `classes`); all when the file lists none.
     pub obstacle_classes: Vec<usize>,
     pub score_threshold: f64,

@@ -521,6 +521,7 @@ fn detector(c: &mut Ctx, r: RawDetector) -> Detector {
         input_width,
         input_height,
         class_height_m,
+        default_height_m,
         obstacle_classes,
         classes,
         score_threshold: c.float("detector.score-threshold", r.score_threshold),

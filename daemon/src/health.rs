@@ -1,26 +1,6 @@
 //! The daemon's health as the autopilot sees it (HEARTBEAT `system_status`).
 
-use std::fmt;
-
-/// CONTRACT: BOOT while starting, ACTIVE while every stage is healthy,
-/// CRITICAL when any stage is stale or a camera is lost.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
-#[serde(rename_all = "UPPERCASE")]
-pub enum Status {
-    Boot,
-    Active,
-    Critical,
-}
-
-impl fmt::Display for Status {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Self::Boot => "BOOT",
-            Self::Active => "ACTIVE",
-            Self::Critical => "CRITICAL",
-        })
-    }
-}
+pub use crate::avoid::Status;
 
 /// Status plus the reason a person reads in logs and STATUSTEXT.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -15,6 +15,12 @@ pub enum Status {
     Critical,
 }
 
+impl core::fmt::Display for Status {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl Status {
     pub fn name(self) -> &'static str {
         match self {

@@ -65,6 +65,7 @@ impl RangeParams {
                 .iter()
                 .map(|&h| h as f32)
                 .collect(),
+            default_height_m: a.detector.default_height_m as f32,
             ..Self::default()
         }
     }
