@@ -1,7 +1,7 @@
 //! The daemon's real pipeline: which stages exist and how they are wired.
 //! capture → shm → stitch → detect → avoid → link, each added as it lands.
 
-use crate::run::{Bus, Pipeline, RunError};
+use crate::run::{BoxFuture, Bus, Pipeline, RunError};
 use crate::supervisor::StageSpec;
 use halo_config::Airframe;
 
@@ -10,7 +10,11 @@ use halo_config::Airframe;
 pub struct Daemon {}
 
 impl Pipeline for Daemon {
-    fn build(&mut self, _cfg: &Airframe, _bus: &Bus) -> Result<Vec<StageSpec>, RunError> {
-        Ok(Vec::new())
+    fn start<'a>(
+        &'a mut self,
+        _cfg: &'a Airframe,
+        _bus: &'a Bus,
+    ) -> BoxFuture<'a, Result<Vec<StageSpec>, RunError>> {
+        Box::pin(async { Ok(Vec::new()) })
     }
 }

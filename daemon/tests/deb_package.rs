@@ -41,9 +41,15 @@ fn amd64_package_lists_installs_and_verifies() {
         "./usr/share/halo/models/",
         "./usr/share/doc/halo/copyright",
     ] {
-        assert!(listing.lines().any(|l| l.ends_with(path)), "{path} missing:\n{listing}");
+        assert!(
+            listing.lines().any(|l| l.ends_with(path)),
+            "{path} missing:\n{listing}"
+        );
     }
-    assert!(listing.lines().all(|l| l.contains("root/root")), "{listing}");
+    assert!(
+        listing.lines().all(|l| l.contains("root/root")),
+        "{listing}"
+    );
 
     let info = run(Command::new("dpkg-deb").arg("-I").arg(deb).arg("conffiles"));
     for f in ["defaults.toml", "sim-5cam.toml", "x500-jetson-5cam.toml"] {
@@ -68,5 +74,7 @@ fn amd64_package_lists_installs_and_verifies() {
         unit.replace("/usr/bin/halo", installed.to_str().unwrap()),
     )
     .unwrap();
-    run(Command::new("systemd-analyze").arg("verify").arg(&unit_path));
+    run(Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&unit_path));
 }

@@ -56,9 +56,21 @@ pub struct Bus {
     pub health: watch::Receiver<Health>,
 }
 
-/// Builds the stages for a config. Called at start and on every reload.
+/// A boxed future, so [`Pipeline`] stays object-safe.
+pub type BoxFuture<'a, T> = std::pin::Pin<Box<dyn std::future::Future<Output = T> + Send + 'a>>;
+
+/// Builds the stages for a config: at start and on every reload. Async parts
+/// (the MAVLink link) start in `start` and end in `stop`.
 pub trait Pipeline: Send {
-    fn build(&mut self, cfg: &Airframe, bus: &Bus) -> Result<Vec<StageSpec>, RunError>;
+    fn start<'a>(
+        &'a mut self,
+        cfg: &'a Airframe,
+        bus: &'a Bus,
+    ) -> BoxFuture<'a, Result<Vec<StageSpec>, RunError>>;
+    /// Called after the stage threads have stopped.
+    fn stop(&mut self) -> BoxFuture<'_, ()> {
+        Box::pin(async {})
+    }
     /// Extra `STATUS=` text (fps and the like).
     fn status(&self) -> String {
         String::new()
@@ -83,7 +95,7 @@ pub async fn run(
     let (health_tx, health_rx) = watch::channel(Health::boot());
     let bus = Bus { health: health_rx };
     let mut cfg = cfg;
-    let mut sup = start(&cfg, &mut platform, &bus)?;
+    let mut sup = start(&cfg, &mut platform, &bus).await?;
     let mut life = Lifecycle::new(&cfg, platform.watchdog);
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -99,9 +111,9 @@ pub async fn run(
             Some(()) = reload_req => {
                 if let Some(new_cfg) = try_reload(&platform) {
                     send(&platform.notifier, "RELOADING=1");
-                    stop(sup).await;
+                    stop(sup, &mut platform).await;
                     cfg = new_cfg;
-                    sup = start(&cfg, &mut platform, &bus)?;
+                    sup = start(&cfg, &mut platform, &bus).await?;
                     life = Lifecycle::new(&cfg, platform.watchdog);
                     tracing::info!(airframe = %cfg.vehicle.name, "configuration reloaded, stages restarted");
                 }
@@ -115,12 +127,12 @@ pub async fn run(
     }
     send(&platform.notifier, "STOPPING=1");
     tracing::info!("stopping");
-    stop(sup).await;
+    stop(sup, &mut platform).await;
     Ok(())
 }
 
-fn start(cfg: &Airframe, platform: &mut Platform, bus: &Bus) -> Result<Supervisor, RunError> {
-    let stages = platform.pipeline.build(cfg, bus)?;
+async fn start(cfg: &Airframe, platform: &mut Platform, bus: &Bus) -> Result<Supervisor, RunError> {
+    let stages = platform.pipeline.start(cfg, bus).await?;
     if stages.is_empty() {
         tracing::warn!("this build has no pipeline stages yet: nothing is captured or sent");
     }
@@ -133,7 +145,7 @@ fn start(cfg: &Airframe, platform: &mut Platform, bus: &Bus) -> Result<Superviso
     Ok(sup)
 }
 
-async fn stop(mut sup: Supervisor) {
+async fn stop(mut sup: Supervisor, platform: &mut Platform) {
     let stuck = tokio::task::spawn_blocking(move || sup.stop(STOP_DEADLINE))
         .await
         .unwrap_or_default();
@@ -143,6 +155,7 @@ async fn stop(mut sup: Supervisor) {
             "stage did not stop in time; abandoning its thread"
         );
     }
+    platform.pipeline.stop().await;
 }
 
 fn try_reload(platform: &Platform) -> Option<Airframe> {

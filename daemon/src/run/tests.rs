@@ -34,16 +34,22 @@ impl Stage for Worker {
 
 struct OneWorker(Arc<AtomicBool>);
 impl Pipeline for OneWorker {
-    fn build(&mut self, _: &Airframe, _: &Bus) -> Result<Vec<StageSpec>, RunError> {
+    fn start<'a>(
+        &'a mut self,
+        _: &'a Airframe,
+        _: &'a Bus,
+    ) -> BoxFuture<'a, Result<Vec<StageSpec>, RunError>> {
         let hang = Arc::clone(&self.0);
-        Ok(vec![StageSpec {
-            name: "worker",
-            factory: Box::new(move || {
-                Ok(Box::new(Worker {
-                    hang: Arc::clone(&hang),
-                }) as Box<dyn Stage>)
-            }),
-        }])
+        Box::pin(async move {
+            Ok(vec![StageSpec {
+                name: "worker",
+                factory: Box::new(move || {
+                    Ok(Box::new(Worker {
+                        hang: Arc::clone(&hang),
+                    }) as Box<dyn Stage>)
+                }),
+            }])
+        })
     }
 }
 
