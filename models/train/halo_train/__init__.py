@@ -1,0 +1,1 @@
+"""Student detector, target-capacity filter pruning and training for halo."""
