@@ -7,12 +7,13 @@ score per class (no objectness); N anchors ordered stride 8, 16, 32.  Input
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import torch
 from torch import nn
 
-from .student import Student
+from .student import Student, num_anchors
 
 
 class YoloV8Output(nn.Module):
@@ -43,24 +44,36 @@ def export_onnx(model: Student, path: Path, imgsz: int | None = None, opset: int
     dummy = torch.zeros(1, 3, size, size)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        # The TorchScript exporter: deterministic, no extra dependency, and
-        # dynamic_axes gives exactly one symbolic (batch) dimension.
-        torch.onnx.export(
-            wrapped,
-            (dummy,),
-            str(path),
-            input_names=["images"],
-            output_names=["output0"],
-            dynamic_axes={"images": {0: "batch"}, "output0": {0: "batch"}},
-            opset_version=opset,
-            dynamo=False,
-        )
+        with warnings.catch_warnings():
+            # The TorchScript exporter (deprecated upstream, still shipped):
+            # deterministic, no extra dependency, and dynamic_axes gives
+            # exactly one symbolic (batch) dimension.
+            warnings.simplefilter("ignore", DeprecationWarning)
+            torch.onnx.export(
+                wrapped,
+                (dummy,),
+                str(path),
+                input_names=["images"],
+                output_names=["output0"],
+                dynamic_axes={"images": {0: "batch"}, "output0": {0: "batch"}},
+                opset_version=opset,
+                dynamo=False,
+            )
     except Exception as err:  # the exporter raises many unrelated types
         raise ExportError(f"torch.onnx.export failed: {err}") from err
     import onnx
 
+    graph = onnx.load(str(path))
+    # The exporter leaves the non-batch output dims symbolic; the daemon reads
+    # nc and N from the declared shape, so state them.
+    dims = graph.graph.output[0].type.tensor_type.shape.dim
+    if len(dims) != 3:
+        raise ExportError(f"output has rank {len(dims)}, want 3")
+    dims[1].dim_value = 4 + model.cfg.nc
+    dims[2].dim_value = num_anchors(size)
     try:
-        onnx.checker.check_model(onnx.load(str(path)))
-    except onnx.checker.ValidationError as err:
+        onnx.checker.check_model(graph, full_check=True)
+    except (onnx.checker.ValidationError, onnx.shape_inference.InferenceError) as err:
         raise ExportError(f"exported graph does not check: {err}") from err
+    onnx.save(graph, str(path))
     return path
