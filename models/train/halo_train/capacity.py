@@ -94,10 +94,12 @@ def theta(gamma: torch.Tensor, t: float = THRESHOLD) -> torch.Tensor:
 
 def group_members(model: nn.Module) -> dict[str, list[Conv]]:
     """Batch-normed convs per prunable group; several members mean their
-    outputs are added, so a channel lives while any member keeps it."""
+    outputs are added, so a channel lives while any member keeps it.  Frozen
+    groups are left out: they count as fully kept and are never pruned."""
     groups: dict[str, list[Conv]] = {}
+    frozen = getattr(model, "frozen", frozenset())
     for _, mod in convs(model):
-        if mod.bn is not None and mod.out_group not in (IMAGE, FIXED):
+        if mod.bn is not None and mod.out_group not in (IMAGE, FIXED) and mod.out_group not in frozen:
             groups.setdefault(mod.out_group, []).append(mod)
     return groups
 

@@ -49,6 +49,9 @@ def export_onnx(model: Student, path: Path, imgsz: int | None = None, opset: int
             # deterministic, no extra dependency, and dynamic_axes gives
             # exactly one symbolic (batch) dimension.
             warnings.simplefilter("ignore", DeprecationWarning)
+            # GroupNorm (EMA) checks the traced batch size in Python; the
+            # tests run the export at batch 2 against torch to cover it.
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
             torch.onnx.export(
                 wrapped,
                 (dummy,),

@@ -23,6 +23,8 @@ class Widths:
     def __init__(self, overrides: dict[str, int] | None = None) -> None:
         self.overrides = dict(overrides or {})
         self.widths: dict[str, int] = {IMAGE: 3}
+        # Groups pruning must leave whole (see `light.py`).
+        self.frozen: set[str] = set()
 
     def get(self, group: str, default: int) -> int:
         width = self.overrides.get(group, default)
@@ -49,20 +51,27 @@ class Conv(nn.Module):
         s: int = 1,
         bn: bool = True,
         fixed_out: int | None = None,
+        act: bool = True,
+        depthwise: bool = False,
     ) -> None:
         super().__init__()
         self.in_layout = tuple(in_layout)
         self.out_group = FIXED if fixed_out is not None else out_group
         c_in = ws.of(self.in_layout)
         c_out = fixed_out if fixed_out is not None else ws.get(out_group, default_out)
-        self.conv = nn.Conv2d(c_in, c_out, k, s, k // 2, bias=not bn)
+        if depthwise and c_in != c_out:
+            raise ValueError(f"depthwise conv {out_group}: {c_in} in, {c_out} out")
+        groups = c_in if depthwise else 1
+        self.conv = nn.Conv2d(c_in, c_out, k, s, k // 2, groups=groups, bias=not bn)
         self.bn = nn.BatchNorm2d(c_out, eps=1e-3, momentum=0.03) if bn else None
-        self.act = nn.SiLU() if bn else None
+        self.act = nn.SiLU() if bn and act else None
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         y = self.conv(x)
-        if self.bn is not None and self.act is not None:
-            y = self.act(self.bn(y))
+        if self.bn is not None:
+            y = self.bn(y)
+        if self.act is not None:
+            y = self.act(y)
         return y
 
 

@@ -78,13 +78,20 @@ def copy_weights(src: nn.Module, dst: nn.Module, keep: dict[str, torch.Tensor]) 
         in_idx = _in_index(old.in_layout, widths, keep)
         _copy_conv(old, new, out_idx, in_idx)
         covered.update(f"{name}.{k}" for k, _ in new.named_parameters())
+    # Modules that pruning leaves whole (EMA) are copied as they are.
+    src_mods = dict(src.named_modules())
+    for name, mod in dst.named_modules():
+        if getattr(mod, "copy_whole", False):
+            mod.load_state_dict(src_mods[name].state_dict())
+            covered.update(f"{name}.{k}" for k, _ in mod.named_parameters())
     rest = [n for n, _ in dst.named_parameters() if n not in covered]
     if rest:
         raise PruneError(f"parameters outside layout-carrying convs: {rest[:3]}")
 
 
 def _copy_conv(old: Conv, new: Conv, out_idx: torch.Tensor, in_idx: torch.Tensor) -> None:
-    w = old.conv.weight[out_idx][:, in_idx]
+    # A depthwise conv's input channels are its output channels.
+    w = old.conv.weight[out_idx] if old.conv.groups > 1 else old.conv.weight[out_idx][:, in_idx]
     if w.shape != new.conv.weight.shape:
         raise PruneError(f"shape {tuple(w.shape)} != {tuple(new.conv.weight.shape)}")
     new.conv.weight.copy_(w)

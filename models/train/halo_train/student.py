@@ -18,6 +18,7 @@ from torch import nn
 
 from .classes import CLASSES
 from .layers import C2f, SPPF, Conv, Widths, IMAGE
+from .light import EMA, GSConv, VoVGSCSP
 
 STRIDES = (8, 16, 32)
 
@@ -31,6 +32,8 @@ class StudentConfig:
     imgsz: int = 320
     classes: tuple[str, ...] = field(default=CLASSES)
     max_channels: int = 1024
+    # EMA after the backbone and GSConv / VoV-GSCSP in the neck (ablation).
+    lightweight: bool = False
 
     @property
     def nc(self) -> int:
@@ -106,18 +109,33 @@ class Student(nn.Module):
         self.b8 = C2f(ws, "b8", ("b7",), c5, n(3), True)
         self.b9 = SPPF(ws, "b9", (self.b8.out_group,), c5)
         p3, p4, p5 = self.b4.out_group, self.b6.out_group, self.b9.out_group
-        # Top-down path: upsample and concat with the finer backbone level.
-        self.n1 = C2f(ws, "n1", (p5, p4), c4, n(3), False)
-        self.n2 = C2f(ws, "n2", (self.n1.out_group, p3), c3, n(3), False)
-        # Bottom-up path: strided conv and concat with the top-down outputs.
-        self.n3 = Conv(ws, (self.n2.out_group,), "n3", c3, 3, 2)
-        self.n4 = C2f(ws, "n4", ("n3", self.n1.out_group), c4, n(3), False)
-        self.n5 = Conv(ws, (self.n4.out_group,), "n5", c4, 3, 2)
-        self.n6 = C2f(ws, "n6", ("n5", p5), c5, n(3), False)
+        self.ema = EMA(ws, p5) if cfg.lightweight else None
+        if cfg.lightweight:
+            self._light_neck(ws, p3, p4, p5)
+        else:
+            # Top-down path: upsample and concat with the finer backbone level.
+            self.n1 = C2f(ws, "n1", (p5, p4), c4, n(3), False)
+            self.n2 = C2f(ws, "n2", (self.n1.out_group, p3), c3, n(3), False)
+            # Bottom-up path: strided conv and concat with the top-down outputs.
+            self.n3 = Conv(ws, (self.n2.out_group,), "n3", c3, 3, 2)
+            self.n4 = C2f(ws, "n4", ("n3", self.n1.out_group), c4, n(3), False)
+            self.n5 = Conv(ws, (self.n4.out_group,), "n5", c4, 3, 2)
+            self.n6 = C2f(ws, "n6", ("n5", p5), c5, n(3), False)
         outs = (self.n2.out_group, self.n4.out_group, self.n6.out_group)
         self.head = Head(ws, outs, ws.widths[outs[0]], cfg.nc)
         self.head.init_bias(cfg.imgsz)
         self.widths = dict(ws.widths)
+        self.frozen = frozenset(ws.frozen)
+
+    def _light_neck(self, ws: Widths, p3: str, p4: str, p5: str) -> None:
+        """The same PAN wiring with VoV-GSCSP blocks and GSConv downsampling."""
+        c, n = self.cfg.ch, self.cfg.n
+        self.n1 = VoVGSCSP(ws, "n1", (p5, p4), c(512), n(3))
+        self.n2 = VoVGSCSP(ws, "n2", (self.n1.out_group, p3), c(256), n(3))
+        self.n3 = GSConv(ws, "n3", (self.n2.out_group,), c(256), 3, 2)
+        self.n4 = VoVGSCSP(ws, "n4", (*self.n3.out_layout, self.n1.out_group), c(512), n(3))
+        self.n5 = GSConv(ws, "n5", (self.n4.out_group,), c(512), 3, 2)
+        self.n6 = VoVGSCSP(ws, "n6", (*self.n5.out_layout, p5), c(1024), n(3))
 
     def rebuild(self, widths: dict[str, int]) -> Student:
         """The same architecture with other group widths (used by pruning)."""
@@ -128,6 +146,8 @@ class Student(nn.Module):
         p3 = self.b4(self.b3(x))
         p4 = self.b6(self.b5(p3))
         p5 = self.b9(self.b8(self.b7(p4)))
+        if self.ema is not None:
+            p5 = self.ema(p5)
         t4 = self.n1(torch.cat([F.interpolate(p5, scale_factor=2.0, mode="nearest"), p4], 1))
         o3 = self.n2(torch.cat([F.interpolate(t4, scale_factor=2.0, mode="nearest"), p3], 1))
         o4 = self.n4(torch.cat([self.n3(o3), t4], 1))

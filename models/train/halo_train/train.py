@@ -151,6 +151,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--imgsz", type=int, default=320)
     p.add_argument("--width", type=float, default=0.25)
     p.add_argument("--depth", type=float, default=0.33)
+    p.add_argument("--lightweight", action="store_true", help="EMA + GSConv/VoV-GSCSP variant (parent stage)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--time-budget-s", type=float, default=45 * 60)
@@ -198,7 +199,10 @@ def run_train(args: argparse.Namespace) -> int:
     elif args.init is not None:
         model, _ = load_checkpoint(args.init)
     elif args.stage == "parent":
-        model = Student(StudentConfig(width=args.width, depth=args.depth, imgsz=args.imgsz, classes=CLASSES))
+        cfg = StudentConfig(
+            width=args.width, depth=args.depth, imgsz=args.imgsz, classes=CLASSES, lightweight=args.lightweight
+        )
+        model = Student(cfg)
     else:
         print(f"{args.stage} needs --init or --resume", file=sys.stderr)
         return 2
