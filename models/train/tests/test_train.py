@@ -101,10 +101,17 @@ def test_stages_checkpoint_resume_prune(tiny, tmp_path):
     # Sparsity from the parent, then prune: the pruned checkpoint loads and runs.
     parent = str(tmp_path / "a" / "final.pt")
     sp = ["--stage", "sparsity", "--init", parent, "--removal", "0.5", "--out", str(tmp_path / "s"), *common]
-    assert main(sp) == 0
+    assert main([*sp, "--val", str(tiny)]) == 0
+    s_log = [json.loads(x) for x in (tmp_path / "s" / "log.jsonl").read_text().splitlines()]
+    assert any("map50" in r and 0.0 <= r["map50_95"] <= r["map50"] <= 1.0 for r in s_log)
+    assert s_log[-1]["f_share"] <= 1.0
     assert main(["--stage", "prune", "--init", str(tmp_path / "s" / "final.pt"), "--out", str(tmp_path / "p")]) == 0
     small, _ = load_checkpoint(tmp_path / "p" / "pruned.pt")
     boxes, logits = small.eval()(torch.zeros(1, 3, 64, 64))
     assert boxes.shape[1] == logits.shape[1] == 64 * 64 // 64 + 64 * 64 // 256 + 4
     lines = [json.loads(x) for x in (tmp_path / "p" / "log.jsonl").read_text().splitlines()]
     assert lines[-1]["after"]["gflops"] <= lines[-1]["before"]["gflops"]
+    # Retrain the pruned network and export it.
+    rt = ["--stage", "retrain", "--init", str(tmp_path / "p" / "pruned.pt"), "--out", str(tmp_path / "r")]
+    assert main([*rt, *common[:-2], "--epochs", "1", "--export"]) == 0
+    assert (tmp_path / "r" / "model.onnx").stat().st_size > 0
