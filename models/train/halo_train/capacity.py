@@ -122,7 +122,7 @@ def pruned_capacity(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """F_pruned and P_pruned: Σ_l F_l · (kept share of inputs) · (kept share of
     outputs), differentiable in the batch-norm scales through θ."""
-    widths: dict[str, int] = getattr(model, "widths")
+    widths: dict[str, int] = model.widths
     kept: dict[str, torch.Tensor] = {}
     for g, members in group_members(model).items():
         kept[g] = group_theta(members, t).sum()

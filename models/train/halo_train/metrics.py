@@ -71,7 +71,7 @@ def evaluate(preds: list[torch.Tensor], gts: list[torch.Tensor], nc: int) -> dic
         present[c] = True
         scores = []
         hits = []
-        for p, g in zip(preds, gts):
+        for p, g in zip(preds, gts, strict=True):
             pc = p[p[:, 5] == c]
             gc = g[g[:, 0] == c, 1:5]
             pc = pc[pc[:, 4].argsort(descending=True)]

@@ -39,7 +39,7 @@ def round_up8(alive: int, width: int) -> int:
 def plan(model: nn.Module, t: float = THRESHOLD) -> dict[str, torch.Tensor]:
     """Kept channel indices (ascending) per prunable group.  Rounding up
     re-admits the largest-|γ| pruned channels."""
-    widths: dict[str, int] = getattr(model, "widths")
+    widths: dict[str, int] = model.widths
     keep = {}
     for g, members in group_members(model).items():
         scores = []
@@ -67,13 +67,13 @@ def _in_index(layout: tuple[str, ...], widths: dict[str, int], keep: dict[str, t
 @torch.no_grad()
 def copy_weights(src: nn.Module, dst: nn.Module, keep: dict[str, torch.Tensor]) -> None:
     """Copy the kept slice of every conv and batch norm of `src` into `dst`."""
-    widths: dict[str, int] = getattr(src, "widths")
+    widths: dict[str, int] = src.widths
     a = convs(src)
     b = convs(dst)
     if [n for n, _ in a] != [n for n, _ in b]:
         raise PruneError("rebuilt network has other layers")
     covered = set()
-    for (name, old), (_, new) in zip(a, b):
+    for (name, old), (_, new) in zip(a, b, strict=True):
         out_idx = keep.get(old.out_group, torch.arange(old.conv.out_channels))
         in_idx = _in_index(old.in_layout, widths, keep)
         _copy_conv(old, new, out_idx, in_idx)
@@ -109,9 +109,9 @@ def _copy_conv(old: Conv, new: Conv, out_idx: torch.Tensor, in_idx: torch.Tensor
 def prune(model: nn.Module, t: float = THRESHOLD) -> tuple[nn.Module, dict[str, torch.Tensor]]:
     """The pruned network (a new, smaller module) and the kept indices."""
     keep = plan(model, t)
-    widths = dict(getattr(model, "widths"))
+    widths = dict(model.widths)
     widths.update({g: int(idx.numel()) for g, idx in keep.items()})
-    rebuild = getattr(model, "rebuild")
+    rebuild = model.rebuild
     new = rebuild(widths)
     copy_weights(model, new, keep)
     new.train(model.training)

@@ -9,7 +9,17 @@ from halo_train.student import Student, StudentConfig, num_anchors
 
 @pytest.mark.parametrize(
     ("alive", "width", "want"),
-    [(0, 64, 8), (1, 64, 8), (8, 64, 8), (9, 64, 16), (17, 64, 24), (63, 64, 64), (64, 64, 64), (5, 4, 4), (20, 24, 24)],
+    [
+        (0, 64, 8),
+        (1, 64, 8),
+        (8, 64, 8),
+        (9, 64, 16),
+        (17, 64, 24),
+        (63, 64, 64),
+        (64, 64, 64),
+        (5, 4, 4),
+        (20, 24, 24),
+    ],
 )
 def test_round_up_to_multiple_of_eight(alive, width, want):
     assert round_up8(alive, width) == want

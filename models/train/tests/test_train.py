@@ -96,7 +96,7 @@ def test_stages_checkpoint_resume_prune(tiny, tmp_path):
     assert main(["--stage", "parent", "--out", str(tmp_path / "b"), *resume, *common]) == 0
     a, _ = load_checkpoint(tmp_path / "a" / "final.pt")
     b, _ = load_checkpoint(tmp_path / "b" / "final.pt")
-    for (k, va), vb in zip(a.state_dict().items(), b.state_dict().values()):
+    for (k, va), vb in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
         torch.testing.assert_close(va, vb, msg=k)
     # Sparsity from the parent, then prune: the pruned checkpoint loads and runs.
     parent = str(tmp_path / "a" / "final.pt")
