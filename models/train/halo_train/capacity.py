@@ -48,7 +48,8 @@ def layer_costs(model: nn.Module, imgsz: int) -> list[LayerCost]:
     model.eval()
     try:
         with torch.no_grad():
-            model(torch.zeros(1, 3, imgsz, imgsz))
+            dev = next(model.parameters()).device
+            model(torch.zeros(1, 3, imgsz, imgsz, device=dev))
     finally:
         for h in hooks:
             h.remove()

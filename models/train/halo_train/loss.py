@@ -50,8 +50,9 @@ def assign(
     """Positive mask `[N]` and assigned box index `[N]` for boxes `gt [M, 4]`."""
     n = points.shape[0]
     m = gt.shape[0]
+    dev = points.device
     if m == 0:
-        return torch.zeros(n, dtype=torch.bool), torch.zeros(n, dtype=torch.long)
+        return torch.zeros(n, dtype=torch.bool, device=dev), torch.zeros(n, dtype=torch.long, device=dev)
     px, py = points[:, 0:1], points[:, 1:2]
     ltrb = torch.stack([px - gt[:, 0], py - gt[:, 1], gt[:, 2] - px, gt[:, 3] - py], -1)
     inside = ltrb.amin(-1) > 0
@@ -60,8 +61,8 @@ def assign(
     r = CENTRE_RADIUS * strides[:, None]
     centre = ((px - cx).abs() < r) & ((py - cy).abs() < r)
     scale = imgsz / 320.0
-    lo = torch.zeros(n)
-    hi = torch.zeros(n)
+    lo = torch.zeros(n, device=dev)
+    hi = torch.zeros(n, device=dev)
     for s, (a, b) in RANGES_AT_320.items():
         sel = strides == s
         lo[sel] = a * scale
@@ -70,7 +71,7 @@ def assign(
     in_range = (maxd >= lo[:, None]) & (maxd <= hi[:, None])
     cand = inside & centre & in_range
     area = (gt[:, 2] - gt[:, 0]) * (gt[:, 3] - gt[:, 1])
-    cost = torch.where(cand, area[None, :].expand(n, m), torch.full((n, m), math.inf))
+    cost = torch.where(cand, area[None, :].expand(n, m), torch.full((n, m), math.inf, device=dev))
     idx = cost.argmin(1)
     fg = cand.any(1)
     orphans = (~cand.any(0)).nonzero().flatten()

@@ -73,8 +73,11 @@ def train_step(
 ) -> dict[str, float]:
     """One optimiser step; returns the loss parts."""
     model.train()
+    dev = next(model.parameters()).device
+    images = images.to(dev, non_blocking=True)
+    targets = [t.to(dev) for t in targets]
     imgsz = images.shape[-1]
-    points, strides = anchors(imgsz)
+    points, strides = (a.to(dev) for a in anchors(imgsz))
     boxes, logits = model(images)
     loss, parts = detection_loss(boxes, logits, targets, points, strides, imgsz)
     if prune_loss is not None:
@@ -94,10 +97,11 @@ def evaluate_model(model: Student, data: YoloDataset, batch: int = 8) -> dict[st
     model.eval()
     loader = torch.utils.data.DataLoader(data, batch_size=batch, shuffle=False, collate_fn=collate)
     preds, gts = [], []
+    dev = next(model.parameters()).device
     for images, targets in loader:
-        boxes, logits = model(images)
+        boxes, logits = model(images.to(dev))
         for b in range(images.shape[0]):
-            preds.append(postprocess(boxes[b], logits[b]))
+            preds.append(postprocess(boxes[b].cpu(), logits[b].cpu()))
             gts.append(targets[b])
     return evaluate(preds, gts, model.cfg.nc)
 
@@ -154,6 +158,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--lightweight", action="store_true", help="EMA + GSConv/VoV-GSCSP variant (parent stage)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--device", default="cpu", help="torch device, e.g. cuda when one is lent")
     p.add_argument("--time-budget-s", type=float, default=45 * 60)
     p.add_argument("--export", action="store_true", help="write model.onnx at the end")
     return p.parse_args(argv)
@@ -206,6 +211,7 @@ def run_train(args: argparse.Namespace) -> int:
     else:
         print(f"{args.stage} needs --init or --resume", file=sys.stderr)
         return 2
+    model.to(args.device)
     imgsz = model.cfg.imgsz
     train = YoloDataset(args.data, imgsz, model.cfg.nc, augment=True, seed=args.seed)
     val = YoloDataset(args.val, imgsz, model.cfg.nc, augment=False) if args.val else None
@@ -248,6 +254,7 @@ def run_train(args: argparse.Namespace) -> int:
         save_checkpoint(args.out / "last.pt", model, optimizer, meta)
         if val is not None:
             log(args.out, {"epoch": epoch, **evaluate_model(model, val)})
+    model.cpu()
     save_checkpoint(args.out / "final.pt", model, None, meta)
     if prune_loss is not None:
         f_share, p_share = prune_loss.reached(model)
