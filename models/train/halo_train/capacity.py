@@ -106,16 +106,23 @@ def group_members(model: nn.Module) -> dict[str, list[Conv]]:
 
 
 def group_theta(members: list[Conv], t: float = THRESHOLD) -> torch.Tensor:
-    """Per-channel keep indicator of a group: the union of its members'."""
-    if len(members) == 1:
-        bn = members[0].bn
-        assert bn is not None
-        return theta(bn.weight, t)
-    dead = torch.ones_like(members[0].conv.weight[:, 0, 0, 0])
+    """Per-channel keep indicator of a group: the union of its members'.
+
+    For several members the value is the hard union, and the gradient is that
+    of the members' mean (straight-through again): the product form of a
+    union has zero gradient while two members are alive, which would leave
+    residual groups out of the sparsity push altogether."""
+    thetas = []
     for m in members:
-        assert m.bn is not None
-        dead = dead * (1 - theta(m.bn.weight, t))
-    return 1 - dead
+        if m.bn is None:
+            raise ValueError(f"group {m.out_group} member without batch norm")
+        thetas.append(theta(m.bn.weight, t))
+    if len(thetas) == 1:
+        return thetas[0]
+    stacked = torch.stack(thetas)
+    union = stacked.amax(0).detach()
+    mean = stacked.mean(0)
+    return union + (mean - mean.detach())
 
 
 def pruned_capacity(
@@ -174,3 +181,32 @@ class PruneLoss:
         with torch.no_grad():
             f, p = pruned_capacity(model, self.costs, self.t)
         return float(f) / self.f_base, float(p) / self.p_base
+
+
+class StickyPruning:
+    """Keeps a scale at zero once it has fallen to |γ| <= t (or jumped across
+    zero in one step) during sparsity training.
+
+    Why: with the specified slope (−1 for γ <= t) a pruned scale is pushed
+    back up while capacity is above target, and an SGD step larger than t
+    lands below −t, where θ is 1 again; scales then hover around t and the
+    counted capacity stalls well above target.  Zeroing them after each step
+    makes the decision stick; θ and its gradient are unchanged."""
+
+    def __init__(self, model: nn.Module, t: float = THRESHOLD) -> None:
+        self.t = t
+        self.scales = [m.bn.weight for ms in group_members(model).values() for m in ms if m.bn is not None]
+        self.dead = [torch.zeros_like(g, dtype=torch.bool) for g in self.scales]
+        self.prev = [g.detach().clone() for g in self.scales]
+
+    @torch.no_grad()
+    def after_step(self) -> int:
+        """Apply after `optimizer.step()`; returns how many scales are held at zero."""
+        held = 0
+        for g, dead, prev in zip(self.scales, self.dead, self.prev, strict=True):
+            jumped = (torch.sign(g) != torch.sign(prev)) & (prev.abs() > self.t)
+            dead |= (g.abs() <= self.t) | jumped
+            g[dead] = 0.0
+            prev.copy_(g)
+            held += int(dead.sum())
+        return held

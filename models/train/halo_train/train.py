@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .capacity import THRESHOLD, PruneLoss, count_params, layer_costs
+from .capacity import THRESHOLD, PruneLoss, StickyPruning, count_params, layer_costs
 from .classes import CLASSES
 from .data import YoloDataset, collate
 from .export import export_onnx
@@ -161,6 +161,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--device", default="cpu", help="torch device, e.g. cuda when one is lent")
     p.add_argument("--time-budget-s", type=float, default=45 * 60)
     p.add_argument("--export", action="store_true", help="write model.onnx at the end")
+    p.add_argument(
+        "--no-sticky",
+        action="store_true",
+        help="sparsity: let scales at |γ| <= t move again (the bare STE dynamics; see capacity.StickyPruning)",
+    )
     return p.parse_args(argv)
 
 
@@ -219,7 +224,9 @@ def run_train(args: argparse.Namespace) -> int:
     if optim_state is not None:
         optimizer.load_state_dict(optim_state)
     prune_loss = None
+    sticky = None
     if args.stage == "sparsity":
+        sticky = None if args.no_sticky else StickyPruning(model)
         prune_loss = PruneLoss(model, imgsz, args.removal)
         # α is fixed once, at the start of the stage, not at each resume.
         if meta.get("alpha") is not None:
@@ -240,6 +247,8 @@ def run_train(args: argparse.Namespace) -> int:
             for g in optimizer.param_groups:
                 g["lr"] = lr_at(int(meta["step"]), total, args.lr)
             parts = train_step(model, images, targets, optimizer, prune_loss)
+            if sticky is not None:
+                parts["held_zero"] = sticky.after_step()
             meta.update(epoch=epoch, batch=bi + 1, step=int(meta["step"]) + 1)
             if int(meta["step"]) % 20 == 0:
                 rec: dict[str, Any] = {"epoch": epoch, "step": meta["step"], **parts}

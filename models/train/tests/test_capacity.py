@@ -2,7 +2,7 @@ import pytest
 import torch
 from toynet import ToyNet
 
-from halo_train.capacity import THRESHOLD, PruneLoss, layer_costs, pruned_capacity, theta
+from halo_train.capacity import THRESHOLD, PruneLoss, StickyPruning, layer_costs, pruned_capacity, theta
 
 
 def kill(bn, channels):
@@ -81,3 +81,34 @@ def test_capacity_gradient_reaches_scales_by_hand():
     # dF/dθ_b = 4096*0.75/8 + 36864*0.75/8 + 6144*0.75/24 = 4032.
     assert g[4].item() == pytest.approx(4032.0)  # alive: STE slope +1
     assert g[0].item() == pytest.approx(-4032.0)  # pruned (γ=0 <= t): slope -1
+
+
+def test_residual_group_members_get_gradient_while_both_alive():
+    net = ToyNet()
+    f, _ = pruned_capacity(net, layer_costs(net, 8))
+    f.backward()
+    # Group a is the union of c1 and c3; both alive must still feel the push.
+    assert float(net.c1.bn.weight.grad.abs().min()) > 0
+    assert float(net.c3.bn.weight.grad.abs().min()) > 0
+
+
+def test_sparsity_on_prune_loss_alone_reaches_target():
+    torch.manual_seed(0)
+    net = ToyNet(base=(32, 16, 16))
+    convs = (net.c1, net.c2, net.c3, net.c4)
+    with torch.no_grad():
+        for m in convs:
+            m.bn.weight.uniform_(0.0, 0.02)
+    loss = PruneLoss(net, 8, removal=0.4)
+    sticky = StickyPruning(net)
+    opt = torch.optim.SGD([m.bn.weight for m in convs], lr=1e-3)
+    for _ in range(200):
+        value = loss(net)
+        opt.zero_grad()
+        value.backward()
+        opt.step()
+        sticky.after_step()
+    f_share, p_share = loss.reached(net)
+    assert 0.55 <= f_share <= 0.62 and 0.55 <= p_share <= 0.62
+    # Held scales really are zero, so pruning at |γ| <= t removes them.
+    assert int(sum((m.bn.weight == 0).sum() for m in convs)) > 0
