@@ -5,7 +5,8 @@ Stages (``--stage``):
   sparsity  train with ``Loss_det + α·Loss_prune`` from a parent checkpoint;
   prune     cut channels with |γ| <= t (widths rounded up to 8), save the
             smaller network;
-  retrain   fine-tune the pruned network.
+  retrain   fine-tune the pruned network;
+  export    write a checkpoint's model as ONNX (``--out/model.onnx``).
 Every stage is seeded, checkpoints to ``--out/last.pt`` after each epoch and
 when ``--time-budget-s`` runs out, and ``--resume`` continues from a
 checkpoint at the exact batch it stopped (data order and augmentation are
@@ -37,7 +38,7 @@ from .metrics import evaluate, postprocess
 from .prune import prune
 from .student import Student, StudentConfig, anchors
 
-STAGES = ("parent", "sparsity", "prune", "retrain")
+STAGES = ("parent", "sparsity", "prune", "retrain", "export")
 
 
 def seed_all(seed: int) -> None:
@@ -274,11 +275,21 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_export(args: argparse.Namespace) -> int:
+    if args.init is None:
+        print("export needs --init (a checkpoint)", file=sys.stderr)
+        return 2
+    model, _ = load_checkpoint(args.init)
+    path = export_onnx(model.eval(), args.out / "model.onnx")
+    log(args.out, {"exported": str(path), **capacity_summary(model)})
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    if args.stage == "prune":
+    if args.stage in ("prune", "export"):
         args.out.mkdir(parents=True, exist_ok=True)
-        return run_prune(args)
+        return run_prune(args) if args.stage == "prune" else run_export(args)
     return run_train(args)
 
 

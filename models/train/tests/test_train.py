@@ -100,7 +100,8 @@ def test_stages_checkpoint_resume_prune(tiny, tmp_path):
         torch.testing.assert_close(va, vb, msg=k)
     # Sparsity from the parent, then prune: the pruned checkpoint loads and runs.
     parent = str(tmp_path / "a" / "final.pt")
-    sp = ["--stage", "sparsity", "--init", parent, "--removal", "0.5", "--out", str(tmp_path / "s"), *common]
+    sp = ["--stage", "sparsity", "--init", parent, "--removal", "0.5", "--out", str(tmp_path / "s"), *common[:-2]]
+    sp += ["--epochs", "1"]
     assert main([*sp, "--val", str(tiny)]) == 0
     s_log = [json.loads(x) for x in (tmp_path / "s" / "log.jsonl").read_text().splitlines()]
     assert any("map50" in r and 0.0 <= r["map50_95"] <= r["map50"] <= 1.0 for r in s_log)
@@ -115,3 +116,5 @@ def test_stages_checkpoint_resume_prune(tiny, tmp_path):
     rt = ["--stage", "retrain", "--init", str(tmp_path / "p" / "pruned.pt"), "--out", str(tmp_path / "r")]
     assert main([*rt, *common[:-2], "--epochs", "1", "--export"]) == 0
     assert (tmp_path / "r" / "model.onnx").stat().st_size > 0
+    assert main(["--stage", "export", "--init", str(tmp_path / "p" / "pruned.pt"), "--out", str(tmp_path / "e")]) == 0
+    assert (tmp_path / "e" / "model.onnx").stat().st_size > 0
