@@ -106,13 +106,66 @@ def _copy_conv(old: Conv, new: Conv, out_idx: torch.Tensor, in_idx: torch.Tensor
             new.bn.running_var.copy_(rv[out_idx])
 
 
-def prune(model: nn.Module, t: float = THRESHOLD) -> tuple[nn.Module, dict[str, torch.Tensor]]:
-    """The pruned network (a new, smaller module) and the kept indices."""
+@torch.no_grad()
+def fold_removed(src: nn.Module, dst: nn.Module, keep: dict[str, torch.Tensor], imgsz: int) -> None:
+    """Fold the constant output of removed channels into their consumers.
+
+    A channel whose scale is (near) zero outputs the constant act(β) (sums
+    of such constants through residuals, pools and upsampling), whatever the
+    image.  Its contribution to each consumer conv is then a per-output
+    constant, moved into the consumer's BN running mean (or its bias): exact
+    away from the borders of a 3x3 conv's zero padding."""
+    inputs: dict[str, torch.Tensor] = {}
+    hooks = []
+    for name, mod in convs(src):
+
+        def hook(_m: nn.Module, inp: tuple[torch.Tensor, ...], _o: torch.Tensor, name: str = name) -> None:
+            inputs[name] = inp[0]
+
+        hooks.append(mod.register_forward_hook(hook))
+    was_training = src.training
+    src.eval()
+    try:
+        dev = next(src.parameters()).device
+        src(torch.zeros(1, 3, imgsz, imgsz, device=dev))
+    finally:
+        for h in hooks:
+            h.remove()
+        src.train(was_training)
+    widths: dict[str, int] = src.widths
+    dst_convs = dict(convs(dst))
+    for name, old in convs(src):
+        if old.conv.groups > 1:
+            continue
+        x = inputs[name]
+        kept = torch.zeros(x.shape[1], dtype=torch.bool)
+        kept[_in_index(old.in_layout, widths, keep)] = True
+        removed = (~kept).nonzero().flatten()
+        if removed.numel() == 0:
+            continue
+        # The removed channels are constant maps: read them at the centre.
+        v = x[0, removed, x.shape[2] // 2, x.shape[3] // 2]
+        delta = old.conv.weight[:, removed].sum((2, 3)) @ v
+        out_idx = keep.get(old.out_group, torch.arange(old.conv.out_channels))
+        new = dst_convs[name]
+        if new.bn is not None and new.bn.running_mean is not None:
+            new.bn.running_mean -= delta[out_idx]
+        elif new.conv.bias is not None:
+            new.conv.bias += delta[out_idx]
+
+
+def prune(
+    model: nn.Module, t: float = THRESHOLD, imgsz: int | None = None
+) -> tuple[nn.Module, dict[str, torch.Tensor]]:
+    """The pruned network (a new, smaller module) and the kept indices.  With
+    `imgsz`, the removed channels' constant outputs are folded into their
+    consumers (see `fold_removed`)."""
     keep = plan(model, t)
     widths = dict(model.widths)
     widths.update({g: int(idx.numel()) for g, idx in keep.items()})
-    rebuild = model.rebuild
-    new = rebuild(widths)
+    new = model.rebuild(widths)
     copy_weights(model, new, keep)
+    if imgsz is not None:
+        fold_removed(model, new, keep, imgsz)
     new.train(model.training)
     return new, keep

@@ -183,7 +183,7 @@ def run_prune(args: argparse.Namespace) -> int:
         return 2
     model, _ = load_checkpoint(args.init)
     before = capacity_summary(model)
-    small, _ = prune(model, THRESHOLD)
+    small, _ = prune(model, THRESHOLD, imgsz=model.cfg.imgsz)
     assert isinstance(small, Student)
     after = capacity_summary(small)
     save_checkpoint(args.out / "pruned.pt", small, None, {"stage": "prune", "from": str(args.init)})

@@ -95,3 +95,44 @@ def test_plan_keeps_everything_when_nothing_is_small():
     net = Student(StudentConfig(width=0.125, imgsz=64))
     keep = plan(net)
     assert all(idx.numel() == net.widths[g] for g, idx in keep.items())
+
+
+def silence_scale_only(conv, channels):
+    """γ = 0, β kept: the channel outputs the constant SiLU(β)."""
+    with torch.no_grad():
+        conv.bn.weight[channels] = 0.0
+        conv.bn.bias[channels] = torch.linspace(-1.0, 1.5, len(channels))
+
+
+def test_fold_makes_removal_of_constant_channels_exact_through_1x1_consumers():
+    torch.manual_seed(6)
+    net = ToyNet(base=(32, 16, 16)).eval()
+    # Group c feeds only the 1x1 output conv: folding is exact there.
+    silence_scale_only(net.c4, list(range(8)))
+    x = torch.randn(2, 3, 16, 16)
+    with torch.no_grad():
+        want = net(x)
+        plain = prune(net)[0].eval()(x)
+        folded = prune(net, imgsz=16)[0].eval()(x)
+    assert (plain - want).abs().max() > 1e-2
+    torch.testing.assert_close(folded, want, atol=1e-5, rtol=1e-5)
+
+
+def test_fold_brings_pruned_student_close_to_parent():
+    torch.manual_seed(7)
+    net = Student(StudentConfig(width=0.125, imgsz=64)).eval()
+    gen = torch.Generator().manual_seed(8)
+    for members in group_members(net).values():
+        width = members[0].bn.weight.numel()
+        dead = torch.randperm(width, generator=gen)[: int(width * 0.6)].tolist()
+        for m in members:
+            silence_scale_only(m, dead)
+    x = torch.rand(1, 3, 64, 64)
+    with torch.no_grad():
+        _, want = net(x)
+        _, plain = prune(net)[0].eval()(x)
+        _, folded = prune(net, imgsz=64)[0].eval()(x)
+    err_plain = float((plain - want).abs().mean())
+    err_folded = float((folded - want).abs().mean())
+    # Only the 3x3 convs' borders remain inexact.
+    assert err_folded < 0.25 * err_plain
