@@ -3,11 +3,28 @@
 use halo::stitch::{az_el_from_direction, direction_from_az_el, CameraModel};
 use halo_config::{Extrinsics, Intrinsics, Lens};
 
-const NO_DIST: Lens = Lens::Pinhole { k1: 0.0, k2: 0.0, p1: 0.0, p2: 0.0, k3: 0.0 };
+const NO_DIST: Lens = Lens::Pinhole {
+    k1: 0.0,
+    k2: 0.0,
+    p1: 0.0,
+    p2: 0.0,
+    k3: 0.0,
+};
 
 fn cam(yaw: f64, pitch: f64, roll: f64, lens: Lens) -> CameraModel {
-    let intr = Intrinsics { fx: 268.5, fy: 270.0, cx: 321.0, cy: 239.0, lens };
-    let ext = Extrinsics { yaw_deg: yaw, pitch_deg: pitch, roll_deg: roll, position_m: [0.0; 3] };
+    let intr = Intrinsics {
+        fx: 268.5,
+        fy: 270.0,
+        cx: 321.0,
+        cy: 239.0,
+        lens,
+    };
+    let ext = Extrinsics {
+        yaw_deg: yaw,
+        pitch_deg: pitch,
+        roll_deg: roll,
+        position_m: [0.0; 3],
+    };
     CameraModel::from_parts(640, 480, &intr, &ext).unwrap()
 }
 
@@ -60,7 +77,10 @@ fn roll_positive_is_clockwise_seen_from_behind() {
 fn combined_rotation_keeps_optical_axis() {
     let m = cam(200.0, -15.0, 25.0, NO_DIST);
     let (az, el) = az_el_at(&m, [321.0, 239.0]);
-    assert!(close(az, 200.0, 1e-9) && close(el, -15.0, 1e-9), "{az} {el}");
+    assert!(
+        close(az, 200.0, 1e-9) && close(el, -15.0, 1e-9),
+        "{az} {el}"
+    );
     let r = m.camera_to_body();
     for i in 0..3 {
         for j in 0..3 {
@@ -75,18 +95,32 @@ fn round_trip(m: &CameraModel, step: usize, tol: f64) {
     for v in (0..480).step_by(step) {
         for u in (0..640).step_by(step) {
             let px = [u as f64 + 0.25, v as f64 + 0.75];
-            let Some(d) = m.unproject_dir(px) else { continue };
+            let Some(d) = m.unproject_dir(px) else {
+                continue;
+            };
             let back = m.project_dir(d).unwrap();
-            assert!(close(back[0], px[0], tol) && close(back[1], px[1], tol), "{px:?} -> {back:?}");
+            assert!(
+                close(back[0], px[0], tol) && close(back[1], px[1], tol),
+                "{px:?} -> {back:?}"
+            );
             n += 1;
         }
     }
-    assert!(n > 640 * 480 / (step * step) / 2, "too few invertible pixels: {n}");
+    assert!(
+        n > 640 * 480 / (step * step) / 2,
+        "too few invertible pixels: {n}"
+    );
 }
 
 #[test]
 fn pinhole_with_distortion_round_trips() {
-    let lens = Lens::Pinhole { k1: -0.12, k2: 0.03, p1: 0.0008, p2: -0.0005, k3: -0.002 };
+    let lens = Lens::Pinhole {
+        k1: -0.12,
+        k2: 0.03,
+        p1: 0.0008,
+        p2: -0.0005,
+        k3: -0.002,
+    };
     round_trip(&cam(45.0, -5.0, 3.0, lens), 16, 1e-6);
     round_trip(&cam(0.0, 0.0, 0.0, NO_DIST), 32, 1e-9);
 }
@@ -94,7 +128,13 @@ fn pinhole_with_distortion_round_trips() {
 #[test]
 fn distortion_moves_points_as_opencv_defines() {
     // Barrel (k1 < 0): a ray maps closer to the centre than without distortion.
-    let lens = Lens::Pinhole { k1: -0.2, k2: 0.0, p1: 0.0, p2: 0.0, k3: 0.0 };
+    let lens = Lens::Pinhole {
+        k1: -0.2,
+        k2: 0.0,
+        p1: 0.0,
+        p2: 0.0,
+        k3: 0.0,
+    };
     let d = direction_from_az_el(30.0, 0.0);
     let ideal = cam(0.0, 0.0, 0.0, NO_DIST).project_dir(d).unwrap();
     let barrel = cam(0.0, 0.0, 0.0, lens).project_dir(d).unwrap();
@@ -106,16 +146,34 @@ fn distortion_moves_points_as_opencv_defines() {
 
 #[test]
 fn fisheye_round_trips_and_images_beyond_90_degrees() {
-    let lens = Lens::Fisheye { k1: 0.02, k2: -0.004, k3: 0.0005, k4: -0.0001 };
-    let intr = Intrinsics { fx: 180.0, fy: 180.0, cx: 320.0, cy: 320.0, lens };
-    let ext = Extrinsics { yaw_deg: 180.0, pitch_deg: 0.0, roll_deg: 0.0, position_m: [0.0; 3] };
+    let lens = Lens::Fisheye {
+        k1: 0.02,
+        k2: -0.004,
+        k3: 0.0005,
+        k4: -0.0001,
+    };
+    let intr = Intrinsics {
+        fx: 180.0,
+        fy: 180.0,
+        cx: 320.0,
+        cy: 320.0,
+        lens,
+    };
+    let ext = Extrinsics {
+        yaw_deg: 180.0,
+        pitch_deg: 0.0,
+        roll_deg: 0.0,
+        position_m: [0.0; 3],
+    };
     let m = CameraModel::from_parts(640, 640, &intr, &ext).unwrap();
     let mut n = 0;
     for v in (0..640).step_by(20) {
         for u in (0..640).step_by(20) {
             let px = [u as f64, v as f64];
             // The far corners lie outside the lens's valid field.
-            let Some(d) = m.unproject_dir(px) else { continue };
+            let Some(d) = m.unproject_dir(px) else {
+                continue;
+            };
             let back = m.project_dir(d).unwrap();
             assert!(close(back[0], px[0], 1e-6) && close(back[1], px[1], 1e-6));
             n += 1;
@@ -130,7 +188,8 @@ fn fisheye_round_trips_and_images_beyond_90_degrees() {
     assert!(close(a2, az, 1e-6) && close(e2, el, 1e-6));
     // Equidistant: θd = θ(1 + k1θ² + …), radius = fx·θd.
     let t = 95f64.to_radians();
-    let td = t * (1.0 + 0.02 * t.powi(2) - 0.004 * t.powi(4) + 0.0005 * t.powi(6) - 0.0001 * t.powi(8));
+    let td =
+        t * (1.0 + 0.02 * t.powi(2) - 0.004 * t.powi(4) + 0.0005 * t.powi(6) - 0.0001 * t.powi(8));
     assert!(close(p[0], 320.0 + 180.0 * td, 1e-6));
 }
 
@@ -144,8 +203,19 @@ fn pinhole_rejects_points_behind() {
 
 #[test]
 fn project_point_uses_camera_position() {
-    let intr = Intrinsics { fx: 300.0, fy: 300.0, cx: 320.0, cy: 240.0, lens: NO_DIST };
-    let ext = Extrinsics { yaw_deg: 0.0, pitch_deg: 0.0, roll_deg: 0.0, position_m: [0.1, 0.2, 0.0] };
+    let intr = Intrinsics {
+        fx: 300.0,
+        fy: 300.0,
+        cx: 320.0,
+        cy: 240.0,
+        lens: NO_DIST,
+    };
+    let ext = Extrinsics {
+        yaw_deg: 0.0,
+        pitch_deg: 0.0,
+        roll_deg: 0.0,
+        position_m: [0.1, 0.2, 0.0],
+    };
     let m = CameraModel::from_parts(640, 480, &intr, &ext).unwrap();
     let p = m.project_point([2.1, 0.2, 0.0]).unwrap();
     assert!(close(p[0], 320.0, 1e-9) && close(p[1], 240.0, 1e-9));
@@ -156,12 +226,32 @@ fn project_point_uses_camera_position() {
 
 #[test]
 fn rejects_bad_intrinsics() {
-    let ext = Extrinsics { yaw_deg: 0.0, pitch_deg: 0.0, roll_deg: 0.0, position_m: [0.0; 3] };
-    let bad = Intrinsics { fx: -1.0, fy: 1.0, cx: 0.0, cy: 0.0, lens: NO_DIST };
+    let ext = Extrinsics {
+        yaw_deg: 0.0,
+        pitch_deg: 0.0,
+        roll_deg: 0.0,
+        position_m: [0.0; 3],
+    };
+    let bad = Intrinsics {
+        fx: -1.0,
+        fy: 1.0,
+        cx: 0.0,
+        cy: 0.0,
+        lens: NO_DIST,
+    };
     assert!(CameraModel::from_parts(64, 64, &bad, &ext).is_err());
-    let ok = Intrinsics { fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0, lens: NO_DIST };
+    let ok = Intrinsics {
+        fx: 1.0,
+        fy: 1.0,
+        cx: 0.0,
+        cy: 0.0,
+        lens: NO_DIST,
+    };
     assert!(CameraModel::from_parts(1, 64, &ok, &ext).is_err());
-    let nan = Extrinsics { yaw_deg: f64::NAN, ..ext };
+    let nan = Extrinsics {
+        yaw_deg: f64::NAN,
+        ..ext
+    };
     assert!(CameraModel::from_parts(64, 64, &ok, &nan).is_err());
 }
 
