@@ -1,4 +1,5 @@
 //! Camera model: round trips, known points and the sign of every angle.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use halo::stitch::{az_el_from_direction, direction_from_az_el, CameraModel};
 use halo_config::{Extrinsics, Intrinsics, Lens};

@@ -1,5 +1,6 @@
 //! Stitcher on synthetic rigs: coverage, reconstruction quality, lost
 //! cameras, lens types, pixel formats, threading and blending.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod stitch_common;
 
@@ -56,8 +57,8 @@ fn lost_camera_leaves_its_exclusive_region_invalid_at_once() {
     let cov = st.coverage();
     let want = truth(st.mapping(), &src);
     let (mut exclusive, mut shared) = (0, 0);
-    for i in 0..cov.len() {
-        if cov[i] == 1 << 2 {
+    for (i, &c) in cov.iter().enumerate() {
+        if c == 1 << 2 {
             exclusive += 1;
             assert_eq!(
                 lost.mask[i], 0,
@@ -69,7 +70,7 @@ fn lost_camera_leaves_its_exclusive_region_invalid_at_once() {
                 lost.mask[i], all.mask[i],
                 "pixel {i} outside camera 2's exclusive region"
             );
-            if cov[i] & (1 << 2) != 0 {
+            if c & (1 << 2) != 0 {
                 shared += 1;
             }
         }
@@ -185,7 +186,7 @@ fn point_at_known_azimuth_lands_within_a_tenth_of_a_degree() {
     };
     let mut st = Stitcher::new(&af.cameras, &pano, 2).unwrap();
     st.stitch(
-        &vec![None; 5],
+        &[None; 5],
         &mut vec![0; 2048 * 128 * 3],
         &mut vec![0; 2048 * 128],
     )
