@@ -1,0 +1,105 @@
+//! End-to-end on a real 360° photo: render the sim-5cam ring from it, stitch
+//! back, compare with the photo's own cylindrical projection.
+//!
+//! The photo is Stellarium's Mars landscape (Debian package `stellarium-data`,
+//! GPL-2+), an equirectangular full-sphere panorama; set
+//! `HALO_PANORAMA_PHOTO` to use another equirectangular PNG.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod stitch_common;
+
+use halo::stitch::Stitcher;
+use stitch_common::*;
+
+const DEFAULT_PHOTO: &str = "/usr/share/stellarium/landscapes/mars/mars.png";
+
+/// Decodes a PNG to RGB24, compositing any alpha over a flat sky colour.
+fn load_rgb(path: &str) -> (u32, u32, Vec<u8>) {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| {
+        panic!(
+            "{path}: {e} (install the Debian package stellarium-data or set HALO_PANORAMA_PHOTO)"
+        )
+    });
+    let mut dec = png::Decoder::new(std::io::BufReader::new(file));
+    dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
+    let mut reader = dec.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let (w, h) = (info.width, info.height);
+    let sky = [196.0, 160.0, 130.0];
+    let px = |i: usize| -> [u8; 3] {
+        let (rgb, a) = match info.color_type {
+            png::ColorType::Rgba => ([buf[i * 4], buf[i * 4 + 1], buf[i * 4 + 2]], buf[i * 4 + 3]),
+            png::ColorType::Rgb => ([buf[i * 3], buf[i * 3 + 1], buf[i * 3 + 2]], 255),
+            png::ColorType::GrayscaleAlpha => ([buf[i * 2]; 3], buf[i * 2 + 1]),
+            png::ColorType::Grayscale => ([buf[i]; 3], 255),
+            other => panic!("unsupported PNG colour type {other:?}"),
+        };
+        let a = f64::from(a) / 255.0;
+        let mix = |c: usize| (f64::from(rgb[c]) * a + sky[c] * (1.0 - a)).round() as u8;
+        [mix(0), mix(1), mix(2)]
+    };
+    let out: Vec<u8> = (0..(w * h) as usize).flat_map(px).collect();
+    (w, h, out)
+}
+
+#[test]
+fn real_photo_round_trip_through_the_sim_5cam_ring() {
+    let path = std::env::var("HALO_PANORAMA_PHOTO").unwrap_or_else(|_| DEFAULT_PHOTO.to_string());
+    // Full resolution (2048×1024, 5.7 px/°): as fine as the panorama itself.
+    let (w, h, photo) = load_rgb(&path);
+    let src = sphere_source(w, h, &photo);
+    let af = halo_config::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/airframes/sim-5cam.toml"),
+    )
+    .unwrap();
+    let mut st = Stitcher::new(&af.cameras, &af.panorama, 2).unwrap();
+    let frames = render_all(st.models(), &src);
+    let inputs = rgb_inputs(st.models(), &frames);
+    let out = stitch_once(&mut st, &inputs);
+    let want = truth(st.mapping(), &src);
+    let cov = st.coverage();
+    let (all, n) = psnr_where(&out.rgb, &want, |i| out.mask[i] == 255);
+    let (seam, ns) = psnr_where(&out.rgb, &want, |i| {
+        out.mask[i] == 255 && cov[i].count_ones() == 2
+    });
+    let (single, _) = psnr_where(&out.rgb, &want, |i| {
+        out.mask[i] == 255 && cov[i].count_ones() == 1
+    });
+    // Seam band: 8 columns either side of each overlap centre line, where the
+    // arc weights change fastest; a visible seam shows up here first.
+    let centre = seam_centres(&cov, st.mapping().width() as usize);
+    let (band, nb) = psnr_where(&out.rgb, &want, |i| centre[i]);
+    eprintln!("photo {path}: PSNR valid {all:.2} dB ({n} px), overlaps {seam:.2} dB ({ns} px), single {single:.2} dB, seam band {band:.2} dB ({nb} px)");
+    assert_eq!(n, out.mask.len(), "the ring covers the whole panorama");
+    assert!(all >= 30.0, "PSNR {all:.2} dB");
+    assert!(
+        seam >= 30.0 && band >= 30.0,
+        "overlap {seam:.2} dB, seam band {band:.2} dB"
+    );
+    // No visible seam: the seam band is no worse than the panorama as a whole.
+    assert!(band >= all - 1.5, "seam band {band:.2} vs overall {all:.2}");
+}
+
+/// Marks pixels within 8 columns of the middle of each overlap run of a row.
+fn seam_centres(cov: &[u32], w: usize) -> Vec<bool> {
+    let mut out = vec![false; cov.len()];
+    for (r, row) in cov.chunks(w).enumerate() {
+        let mut c = 0;
+        while c < w {
+            if row[c].count_ones() != 2 {
+                c += 1;
+                continue;
+            }
+            let start = c;
+            while c < w && row[c] == row[start] {
+                c += 1;
+            }
+            let mid = (start + c) / 2;
+            for x in mid.saturating_sub(8)..(mid + 8).min(w) {
+                out[r * w + x] = true;
+            }
+        }
+    }
+    out
+}
