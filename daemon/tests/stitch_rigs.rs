@@ -453,3 +453,39 @@ fn cylindrical_sources_render_consistently() {
     let again = truth(&map, &cyl);
     assert_eq!(pano, again);
 }
+
+#[test]
+fn remap_tables_match_the_camera_models() {
+    let st = stitcher(
+        ring(3, 160, 120, 60.0, NO_DIST, 0.0),
+        mapping(360, 60, 15.0, -20.0),
+        1,
+    );
+    let tabs = st.remap_tables();
+    let cov = st.coverage();
+    for (px, &c) in cov.iter().enumerate() {
+        let s: f32 = tabs.iter().map(|t| t.weight[px]).sum();
+        let want = if c == 0 { 0.0 } else { 1.0 };
+        assert!((s - want).abs() < 1e-6, "pixel {px}: weights sum to {s}");
+    }
+    for (k, t) in tabs.iter().enumerate() {
+        for px in (0..cov.len()).step_by(7) {
+            if cov[px] & (1 << k) == 0 {
+                assert_eq!(t.map_x[px], -1.0);
+                continue;
+            }
+            let (col, row) = ((px % 360) as u32, (px / 360) as u32);
+            let p = st.models()[k]
+                .project_dir(st.mapping().direction_at(col, row))
+                .unwrap();
+            // Fixed point keeps 1/128 px.
+            assert!(
+                (f64::from(t.map_x[px]) - p[0]).abs() <= 0.5 / 128.0 + 1e-4,
+                "{px}: {} vs {}",
+                t.map_x[px],
+                p[0]
+            );
+            assert!((f64::from(t.map_y[px]) - p[1]).abs() <= 0.5 / 128.0 + 1e-4);
+        }
+    }
+}

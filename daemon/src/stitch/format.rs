@@ -120,6 +120,19 @@ pub(crate) struct Nv12;
 #[derive(Debug)]
 pub(crate) struct Grey;
 
+/// Three 8-bit channels in 16-bit lanes of a u64, so one multiply weights
+/// all three (a lane holds at most 255 · 128 < 2¹⁶).
+#[inline(always)]
+fn spread3(p: &[u8]) -> u64 {
+    match p {
+        [r, g, b, ..] => u64::from(*r) | u64::from(*g) << 16 | u64::from(*b) << 32,
+        _ => 0,
+    }
+}
+
+const LANES_8BIT: u64 = 0x00FF_00FF_00FF;
+const LANES_HALF: u64 = 0x0040_0040_0040;
+
 impl Sampler for Rgb24 {
     #[inline(always)]
     fn sample(img: &InputImage<'_>, x: usize, y: usize, fx: u32, fy: u32) -> [u8; 3] {
@@ -130,17 +143,15 @@ impl Sampler for Rgb24 {
         ) else {
             return [0; 3];
         };
-        let ch = |c: usize| {
-            lerp2(
-                a[c].into(),
-                a[c + 3].into(),
-                b[c].into(),
-                b[c + 3].into(),
-                fx,
-                fy,
-            ) as u8
-        };
-        [ch(0), ch(1), ch(2)]
+        // Horizontal then vertical pass, each rounded back to 8 bits per lane
+        // (at most 1 LSB from exact bilinear).
+        let (fx, fy, one) = (u64::from(fx), u64::from(fy), u64::from(FRAC_ONE));
+        let top = spread3(a) * (one - fx) + spread3(&a[3..]) * fx;
+        let bot = spread3(b) * (one - fx) + spread3(&b[3..]) * fx;
+        let top = ((top + LANES_HALF) >> FRAC_BITS) & LANES_8BIT;
+        let bot = ((bot + LANES_HALF) >> FRAC_BITS) & LANES_8BIT;
+        let v = ((top * (one - fy) + bot * fy + LANES_HALF) >> FRAC_BITS) & LANES_8BIT;
+        [v as u8, (v >> 16) as u8, (v >> 32) as u8]
     }
 }
 
@@ -233,6 +244,27 @@ mod tests {
         assert_eq!(lerp2(10, 20, 30, 40, 0, FRAC_ONE), 30);
         assert_eq!(lerp2(10, 20, 30, 40, FRAC_ONE, FRAC_ONE), 40);
         assert_eq!(lerp2(0, 255, 0, 255, 64, 64), 128);
+    }
+
+    #[test]
+    fn packed_rgb_bilinear_is_within_one_of_exact() {
+        let data: Vec<u8> = (0..4 * 2 * 3).map(|i| (i * 37 % 251) as u8).collect();
+        let img = InputImage::packed(InputFormat::Rgb24, 4, 2, &data);
+        for fx in [0, 1, 31, 64, 100, 127, 128] {
+            for fy in [0, 5, 64, 127, 128] {
+                let got = Rgb24::sample(&img, 1, 0, fx, fy);
+                for c in 0..3 {
+                    let p = |x: usize, y: usize| u32::from(data[(y * 4 + x) * 3 + c]);
+                    let want = lerp2(p(1, 0), p(2, 0), p(1, 1), p(2, 1), fx, fy);
+                    assert!(u32::from(got[c]).abs_diff(want) <= 1, "{fx} {fy} {c}");
+                }
+            }
+        }
+        assert_eq!(Rgb24::sample(&img, 1, 0, 0, 0), [data[3], data[4], data[5]]);
+        assert_eq!(
+            Rgb24::sample(&img, 2, 0, 128, 128),
+            [data[21], data[22], data[23]]
+        );
     }
 
     #[test]

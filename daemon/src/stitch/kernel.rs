@@ -45,9 +45,42 @@ fn apply_gain(s: [u8; 3], g: u32) -> [u8; 3] {
     [f(s[0]), f(s[1]), f(s[2])]
 }
 
+/// Taps ahead of the current one whose source lines are prefetched: fresh
+/// camera frames are not in cache, and a bilinear walk along a curved row is
+/// not a pattern the hardware prefetcher follows well.
+const PREFETCH_AHEAD: usize = 24;
+
+#[inline(always)]
+fn prefetch(img: &InputImage<'_>, t: &Tap) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let bpp = match img.format {
+            InputFormat::Rgb24 => 3,
+            InputFormat::Yuyv => 2,
+            InputFormat::Nv12 | InputFormat::Grey => 1,
+        };
+        let i = usize::from(t.y) * img.stride + usize::from(t.x) * bpp;
+        for off in [i, i + img.stride] {
+            if let Some(p) = img.data.get(off) {
+                // SAFETY: a prefetch is a hint; `p` points into the slice.
+                unsafe {
+                    std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                        (p as *const u8).cast(),
+                    )
+                };
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (img, t);
+}
+
 /// One camera alone, monomorphised per pixel format (the bulk of the panorama).
 fn single<S: Sampler>(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]) {
-    for (px, t) in out.chunks_exact_mut(3).zip(taps) {
+    for (k, (px, t)) in out.chunks_exact_mut(3).zip(taps).enumerate() {
+        if let Some(ahead) = taps.get(k + PREFETCH_AHEAD) {
+            prefetch(img, ahead);
+        }
         let s = S::sample(
             img,
             usize::from(t.x),
@@ -79,7 +112,15 @@ fn dual(
     acc: &mut PairAcc,
 ) {
     let (mut sum_a, mut sum_b) = (0u64, 0u64);
-    for (px, t) in out.chunks_exact_mut(3).zip(taps.chunks_exact(2)) {
+    for (k, (px, t)) in out
+        .chunks_exact_mut(3)
+        .zip(taps.chunks_exact(2))
+        .enumerate()
+    {
+        if let Some(ahead) = taps.get(2 * (k + PREFETCH_AHEAD)..2 * (k + PREFETCH_AHEAD) + 2) {
+            prefetch(a, &ahead[0]);
+            prefetch(b, &ahead[1]);
+        }
         let sa = sample_dyn(a, &t[0]);
         let sb = sample_dyn(b, &t[1]);
         let wa = ga * u32::from(t[0].w);

@@ -9,6 +9,7 @@
 
 mod blend;
 pub mod camera_model;
+mod export;
 mod format;
 mod gain;
 mod kernel;
@@ -23,6 +24,7 @@ pub use blend::{arc_weight, edge_weight};
 pub use camera_model::{
     az_el_from_direction, direction_from_az_el, CameraModel, CameraModelError, Mat3, Vec3,
 };
+pub use export::RemapTable;
 pub use format::{yuv_to_rgb, InputFormat, InputImage};
 pub use mapping::{MappingError, PanoramaMapping};
 pub use stitcher::{ErrorKind, StitchError, StitchOptions, StitchStats, Stitcher};

@@ -2,6 +2,7 @@
 //! from the camera buffers into the caller's panorama and mask buffers.
 
 use super::camera_model::{CameraModel, CameraModelError};
+use super::export::RemapTable;
 use super::format::InputImage;
 use super::gain::GainSolver;
 use super::kernel::{stitch_band, FrameCtx, PairAcc};
@@ -37,6 +38,12 @@ pub enum StitchError {
     Mapping(#[from] MappingError),
     #[error("{0} cameras given; the stitcher handles 1 to 32")]
     CameraCount(usize),
+    #[error("camera {index} is {width}x{height}; the stitcher handles up to 65535x65535")]
+    CameraTooLarge {
+        index: usize,
+        width: u32,
+        height: u32,
+    },
     #[error("{got} inputs given for {expected} cameras")]
     InputCount { expected: usize, got: usize },
     #[error("output buffer is {got} bytes, the panorama needs {expected}")]
@@ -52,7 +59,10 @@ pub enum StitchError {
 impl StitchError {
     pub fn kind(&self) -> ErrorKind {
         match self {
-            Self::Camera { .. } | Self::Mapping(_) | Self::CameraCount(_) => ErrorKind::Config,
+            Self::Camera { .. }
+            | Self::Mapping(_)
+            | Self::CameraCount(_)
+            | Self::CameraTooLarge { .. } => ErrorKind::Config,
             Self::InputCount { .. } | Self::OutputSize { .. } | Self::MaskSize { .. } => {
                 ErrorKind::Input
             }
@@ -143,6 +153,18 @@ impl Stitcher {
     ) -> Result<Self, StitchError> {
         if models.is_empty() || models.len() > 32 {
             return Err(StitchError::CameraCount(models.len()));
+        }
+        // Taps store source coordinates as u16.
+        if let Some((index, m)) = models
+            .iter()
+            .enumerate()
+            .find(|(_, m)| m.width() > 65535 || m.height() > 65535)
+        {
+            return Err(StitchError::CameraTooLarge {
+                index,
+                width: m.width(),
+                height: m.height(),
+            });
         }
         let opts = StitchOptions {
             threads: opts.threads.max(1),
@@ -299,6 +321,11 @@ impl Stitcher {
         }
         self.solver
             .update(&self.lut.pairs, &self.totals, self.opts.gain_smoothing);
+    }
+
+    /// The LUT as per-camera float remap tables (see [`RemapTable`]); allocates.
+    pub fn remap_tables(&self) -> Vec<RemapTable> {
+        super::export::remap_tables(&self.lut, self.models.len())
     }
 
     /// Per-pixel camera coverage of the LUT (bit i: camera i samples it),
