@@ -489,3 +489,9 @@ fn remap_tables_match_the_camera_models() {
         }
     }
 }
+
+#[test]
+fn stitcher_can_move_to_a_stage_thread() {
+    fn is_send<T: Send>() {}
+    is_send::<Stitcher>();
+}
