@@ -8,6 +8,7 @@
 //! - [`render`]: the inverse, camera images from a 360° photo.
 
 mod blend;
+pub mod calib;
 pub mod camera_model;
 mod export;
 mod format;
