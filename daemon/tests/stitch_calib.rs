@@ -148,3 +148,142 @@ fn affine_fit_is_exact_on_affine_data() {
     let hh = fit_homography(&m, &idx).unwrap();
     assert!(hh[2][0].abs() < 1e-9 && hh[2][1].abs() < 1e-9);
 }
+
+use halo::stitch::{direction_from_az_el, CameraModel};
+use halo_config::{Extrinsics, Intrinsics, Lens};
+
+fn ring_cam(yaw: f64, pitch: f64, roll: f64) -> CameraModel {
+    let lens = Lens::Pinhole {
+        k1: -0.05,
+        k2: 0.0,
+        p1: 0.0,
+        p2: 0.0,
+        k3: 0.0,
+    };
+    let intr = Intrinsics {
+        fx: 268.5,
+        fy: 268.5,
+        cx: 320.0,
+        cy: 240.0,
+        lens,
+    };
+    let ext = Extrinsics {
+        yaw_deg: yaw,
+        pitch_deg: pitch,
+        roll_deg: roll,
+        position_m: [0.0; 3],
+    };
+    CameraModel::from_parts(640, 480, &intr, &ext).unwrap()
+}
+
+/// Matches between neighbours of the true rig, seen through its true models.
+fn ring_matches(truth: &[CameraModel], noise_px: f64, seed: u64) -> Vec<PairMatches> {
+    let n = truth.len();
+    let mut s = seed;
+    (0..n)
+        .map(|a| {
+            let b = (a + 1) % n;
+            let mid = 360.0 * (a as f64 + 0.5) / n as f64;
+            let mut matches = Vec::new();
+            while matches.len() < 80 {
+                let d = direction_from_az_el(
+                    mid + 20.0 * (lcg(&mut s) - 0.5),
+                    35.0 * (lcg(&mut s) - 0.6),
+                );
+                let (Some(p), Some(q)) = (truth[a].project_dir(d), truth[b].project_dir(d)) else {
+                    continue;
+                };
+                if !(truth[a].in_image(p) && truth[b].in_image(q)) {
+                    continue;
+                }
+                let jitter = |v: f64, s: &mut u64| v + noise_px * (lcg(s) - 0.5);
+                matches.push(Match {
+                    src: [jitter(p[0], &mut s), jitter(p[1], &mut s)],
+                    dst: [jitter(q[0], &mut s), jitter(q[1], &mut s)],
+                });
+            }
+            PairMatches { a, b, matches }
+        })
+        .collect()
+}
+
+#[test]
+fn ring_solve_recovers_injected_extrinsic_errors() {
+    let nominal: Vec<[f64; 3]> = (0..5).map(|i| [72.0 * i as f64, -5.0, 0.0]).collect();
+    let truth: Vec<CameraModel> = nominal.iter().map(|e| ring_cam(e[0], e[1], e[2])).collect();
+    // The configured (wrong) extrinsics: errors on two of the five cameras.
+    let injected = [
+        [0.0; 3],
+        [3.0, -2.0, 2.0],
+        [0.0; 3],
+        [-2.5, 1.5, -2.0],
+        [0.0; 3],
+    ];
+    let config: Vec<CameraModel> = nominal
+        .iter()
+        .zip(&injected)
+        .map(|(e, d)| ring_cam(e[0] + d[0], e[1] + d[1], e[2] + d[2]))
+        .collect();
+    let pairs = ring_matches(&truth, 0.5, 21);
+    let sol = solve_ring(&config, &pairs).unwrap();
+    for (k, (e, t)) in sol.extrinsics.iter().zip(&nominal).enumerate() {
+        let err = [e.yaw_deg - t[0], e.pitch_deg - t[1], e.roll_deg - t[2]];
+        assert!(
+            err.iter().all(|v| v.abs() < 0.2),
+            "camera {k}: residual error {err:?}, correction {:?}",
+            sol.corrections_deg[k]
+        );
+    }
+    for (b, a) in sol.before.iter().zip(&sol.after) {
+        assert!(a.rms_px < 0.6 && a.rms_deg < 0.15, "{a:?}");
+        // Pairs touching a mis-mounted camera start far off.
+        if [1, 3].iter().any(|c| *c == b.a || *c == b.b) {
+            assert!(b.rms_px > 3.0, "{b:?}");
+        }
+    }
+}
+
+#[test]
+fn ring_solve_keeps_a_correct_rig() {
+    let truth: Vec<CameraModel> = (0..5)
+        .map(|i| ring_cam(72.0 * i as f64, -5.0, 0.0))
+        .collect();
+    let sol = solve_ring(&truth, &ring_matches(&truth, 0.5, 5)).unwrap();
+    assert!(
+        sol.corrections_deg.iter().flatten().all(|v| v.abs() < 0.05),
+        "{:?}",
+        sol.corrections_deg
+    );
+    assert!(solve_ring(&truth, &[]).is_err());
+}
+
+#[test]
+fn ring_solve_recovers_random_errors_on_random_cameras() {
+    let nominal: Vec<[f64; 3]> = (0..5).map(|i| [72.0 * i as f64, -5.0, 0.0]).collect();
+    let truth: Vec<CameraModel> = nominal.iter().map(|e| ring_cam(e[0], e[1], e[2])).collect();
+    let mut s = 1234;
+    let mut worst = 0.0f64;
+    for trial in 0..4 {
+        // Two distinct random cameras get random errors within ±3° / ±2° / ±2°.
+        let first = (lcg(&mut s) * 5.0) as usize;
+        let second = (first + 1 + (lcg(&mut s) * 4.0) as usize) % 5;
+        let mut config = truth.clone();
+        for cam in [first, second] {
+            let e = nominal[cam];
+            let d = [
+                6.0 * (lcg(&mut s) - 0.5),
+                4.0 * (lcg(&mut s) - 0.5),
+                4.0 * (lcg(&mut s) - 0.5),
+            ];
+            config[cam] = ring_cam(e[0] + d[0], e[1] + d[1], e[2] + d[2]);
+        }
+        let sol = solve_ring(&config, &ring_matches(&truth, 0.5, 100 + trial)).unwrap();
+        for (e, t) in sol.extrinsics.iter().zip(&nominal) {
+            for v in [e.yaw_deg - t[0], e.pitch_deg - t[1], e.roll_deg - t[2]] {
+                worst = worst.max(v.abs());
+            }
+        }
+    }
+    eprintln!("ring solve: worst residual angle error {worst:.4}°");
+    assert!(worst < 0.2, "{worst}");
+}

@@ -108,6 +108,7 @@ pub struct CameraModel {
     width: u32,
     height: u32,
     intr: Intrinsics,
+    ext: Extrinsics,
     cam_to_body: Mat3,
     body_to_cam: Mat3,
     position: Vec3,
@@ -153,6 +154,7 @@ impl CameraModel {
             width,
             height,
             intr: *intr,
+            ext: *ext,
             cam_to_body,
             body_to_cam: cam_to_body.transpose(),
             position: ext.position_m,
@@ -170,6 +172,10 @@ impl CameraModel {
 
     pub fn intrinsics(&self) -> &Intrinsics {
         &self.intr
+    }
+
+    pub fn extrinsics(&self) -> &Extrinsics {
+        &self.ext
     }
 
     /// Columns: the camera's x, y, z axes in the body frame.
