@@ -1,13 +1,17 @@
 //! Rig calibration core (pure functions). Done: pairwise model estimation
 //! (RANSAC homography with the position-weighted error, validity test,
-//! affine fallback) and the joint ring solve from the accepted pairs'
-//! matches. Not done yet: the SURF-style detector and k-d tree matching
-//! that produce those matches from images.
+//! affine fallback), the joint ring solve from the accepted pairs'
+//! matches, a SURF-style detector with upright descriptors and k-d tree
+//! matching with the ratio test.
 
+pub mod features;
+pub mod kdtree;
 mod linalg;
 pub mod pair;
 pub mod ring;
 
+pub use features::{detect, Feature, GrayImage};
+pub use kdtree::{match_descriptors, KdTree};
 pub use pair::{
     check_validity, estimate_pair, fit_affine, fit_homography, weighted_errors, Invalid, Match,
     ModelKind, PairModel, PairRejection, RansacParams,
