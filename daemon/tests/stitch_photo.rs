@@ -8,7 +8,8 @@
 
 mod stitch_common;
 
-use halo::stitch::Stitcher;
+use halo::stitch::calib::{calibrate, CalibrateParams, PairOutcome};
+use halo::stitch::{CameraModel, InputFormat, InputImage, PanoramaMapping, Stitcher};
 use stitch_common::*;
 
 const DEFAULT_PHOTO: &str = "/usr/share/stellarium/landscapes/mars/mars.png";
@@ -102,4 +103,108 @@ fn seam_centres(cov: &[u32], w: usize) -> Vec<bool> {
         }
     }
     out
+}
+
+fn sim_models() -> (Vec<CameraModel>, PanoramaMapping) {
+    let af = halo_config::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/airframes/sim-5cam.toml"),
+    )
+    .unwrap();
+    let models = af
+        .cameras
+        .iter()
+        .map(|c| CameraModel::new(c).unwrap())
+        .collect();
+    (models, PanoramaMapping::new(&af.panorama).unwrap())
+}
+
+fn perturbed(m: &CameraModel, d: [f64; 3]) -> CameraModel {
+    let e = m.extrinsics();
+    let ext = halo_config::Extrinsics {
+        yaw_deg: e.yaw_deg + d[0],
+        pitch_deg: e.pitch_deg + d[1],
+        roll_deg: e.roll_deg + d[2],
+        ..*e
+    };
+    CameraModel::from_parts(m.width(), m.height(), m.intrinsics(), &ext).unwrap()
+}
+
+#[test]
+fn calibrate_recovers_injected_errors_from_real_photo_frames() {
+    let path = std::env::var("HALO_PANORAMA_PHOTO").unwrap_or_else(|_| DEFAULT_PHOTO.to_string());
+    let (w, h, photo) = load_rgb(&path);
+    let src = sphere_source(w, h, &photo);
+    let (truth, map) = sim_models();
+    let mut frames = render_all(&truth, &src);
+    let injected = [
+        [0.0; 3],
+        [2.5, -1.5, 1.8],
+        [0.0; 3],
+        [-3.0, 2.0, -2.0],
+        [0.0; 3],
+    ];
+    let config: Vec<CameraModel> = truth
+        .iter()
+        .zip(&injected)
+        .map(|(m, d)| perturbed(m, *d))
+        .collect();
+    let inputs: Vec<InputImage<'_>> = frames
+        .iter()
+        .map(|f| InputImage::packed(InputFormat::Rgb24, 640, 480, f))
+        .collect();
+    let report = calibrate(&config, &map, &inputs, &CalibrateParams::default()).unwrap();
+    for p in &report.pairs {
+        eprintln!("pair {}-{}: {:?}", p.a, p.b, p.outcome);
+    }
+    let sol = report.solution.expect("pairs accepted");
+    for (r0, r1) in sol.before.iter().zip(&sol.after) {
+        eprintln!(
+            "pair {}-{}: {:.2} px / {:.3}° -> {:.2} px / {:.3}°",
+            r0.a, r0.b, r0.rms_px, r0.rms_deg, r1.rms_px, r1.rms_deg
+        );
+    }
+    let mut worst = 0.0f64;
+    for (k, (e, t)) in sol.extrinsics.iter().zip(&truth).enumerate() {
+        let t = t.extrinsics();
+        let err = [
+            e.yaw_deg - t.yaw_deg,
+            e.pitch_deg - t.pitch_deg,
+            e.roll_deg - t.roll_deg,
+        ];
+        eprintln!(
+            "camera {k}: correction {:?}, remaining error {err:?}",
+            sol.corrections_deg[k]
+        );
+        worst = err.iter().fold(worst, |a, v| a.max(v.abs()));
+    }
+    assert_eq!(report.pairs.len(), 5);
+    assert!(report
+        .pairs
+        .iter()
+        .all(|p| matches!(p.outcome, PairOutcome::Accepted { .. })));
+    assert!(worst < 0.2, "worst remaining error {worst:.3}°");
+
+    // A camera that sees nothing (flat frame): its pairs are rejected and
+    // reported, never used, and the others are still corrected.
+    frames[2].fill(128);
+    let inputs: Vec<InputImage<'_>> = frames
+        .iter()
+        .map(|f| InputImage::packed(InputFormat::Rgb24, 640, 480, f))
+        .collect();
+    let report = calibrate(&config, &map, &inputs, &CalibrateParams::default()).unwrap();
+    let rejected: Vec<_> = report
+        .pairs
+        .iter()
+        .filter(|p| matches!(p.outcome, PairOutcome::Rejected { .. }))
+        .map(|p| (p.a, p.b))
+        .collect();
+    assert_eq!(rejected, vec![(1, 2), (2, 3)], "{:?}", report.pairs);
+    let sol = report.solution.unwrap();
+    assert!(sol.after.iter().all(|r| r.a != 2 && r.b != 2));
+    let e = &sol.extrinsics[2];
+    let t = truth[2].extrinsics();
+    assert!(
+        (e.yaw_deg - t.yaw_deg).abs() < 1e-6 && (e.roll_deg - t.roll_deg).abs() < 1e-6,
+        "unconstrained camera kept"
+    );
 }

@@ -323,6 +323,11 @@ impl Stitcher {
             .update(&self.lut.pairs, &self.totals, self.opts.gain_smoothing);
     }
 
+    /// Camera pairs that overlap somewhere in the panorama, (lower, higher index).
+    pub fn overlap_pairs(&self) -> &[[u8; 2]] {
+        &self.lut.pairs
+    }
+
     /// The LUT as per-camera float remap tables (see [`RemapTable`]); allocates.
     pub fn remap_tables(&self) -> Vec<RemapTable> {
         super::export::remap_tables(&self.lut, self.models.len())

@@ -99,7 +99,8 @@ impl Integral {
 const LOBES: [i64; 5] = [3, 5, 7, 9, 13];
 
 /// Detects up to `max_features` interest points with response above
-/// `threshold` (on 0..255 images, 1e2 to 1e3 are useful) and describes them.
+/// `threshold` and describes them. Responses are normalised by filter area,
+/// so on 0..255 images textured detail scores a few units (2 works well).
 pub fn detect(img: &GrayImage, threshold: f64, max_features: usize) -> Vec<Feature> {
     let ii = Integral::new(img);
     let (w, h) = (img.width as i64, img.height as i64);

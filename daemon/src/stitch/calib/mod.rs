@@ -8,6 +8,7 @@ pub mod features;
 pub mod kdtree;
 mod linalg;
 pub mod pair;
+pub mod pipeline;
 pub mod ring;
 
 pub use features::{detect, Feature, GrayImage};
@@ -15,5 +16,8 @@ pub use kdtree::{match_descriptors, KdTree};
 pub use pair::{
     check_validity, estimate_pair, fit_affine, fit_homography, weighted_errors, Invalid, Match,
     ModelKind, PairModel, PairRejection, RansacParams,
+};
+pub use pipeline::{
+    calibrate, CalibrateError, CalibrateParams, CalibrationReport, PairOutcome, PairReport,
 };
 pub use ring::{solve_ring, PairMatches, PairResidual, RingError, RingSolution};
