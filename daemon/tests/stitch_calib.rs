@@ -287,3 +287,41 @@ fn ring_solve_recovers_random_errors_on_random_cameras() {
     eprintln!("ring solve: worst residual angle error {worst:.4}°");
     assert!(worst < 0.2, "{worst}");
 }
+
+#[test]
+fn updated_airframe_file_loads_with_the_new_extrinsics() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/airframes");
+    std::fs::copy(src.join("defaults.toml"), dir.path().join("defaults.toml")).unwrap();
+    let text = std::fs::read_to_string(src.join("sim-5cam.toml")).unwrap();
+    let before = halo_config::load(&src.join("sim-5cam.toml")).unwrap();
+    let new: Vec<Extrinsics> = before
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(i, c)| Extrinsics {
+            yaw_deg: c.extrinsics.yaw_deg + 0.5 * i as f64,
+            roll_deg: 1.25,
+            ..c.extrinsics
+        })
+        .collect();
+    let out = update_extrinsics(&text, &new).unwrap();
+    let path = dir.path().join("sim-5cam.toml");
+    std::fs::write(&path, &out).unwrap();
+    let after = halo_config::load(&path).unwrap();
+    for (c, e) in after.cameras.iter().zip(&new) {
+        assert!(
+            (c.extrinsics.yaw_deg - e.yaw_deg).abs() < 1e-4
+                && (c.extrinsics.roll_deg - 1.25).abs() < 1e-9
+        );
+        assert_eq!(c.extrinsics.pitch_deg, e.pitch_deg);
+    }
+    // Every comment line survives.
+    let comments = |t: &str| {
+        t.lines()
+            .filter(|l| l.trim_start().starts_with('#'))
+            .map(str::to_string)
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(comments(&text), comments(&out));
+}

@@ -4,6 +4,7 @@
 //! matches, a SURF-style detector with upright descriptors and k-d tree
 //! matching with the ratio test.
 
+pub mod airframe_text;
 pub mod features;
 pub mod kdtree;
 mod linalg;
@@ -11,6 +12,7 @@ pub mod pair;
 pub mod pipeline;
 pub mod ring;
 
+pub use airframe_text::{update_extrinsics, AirframeTextError};
 pub use features::{detect, Feature, GrayImage};
 pub use kdtree::{match_descriptors, KdTree};
 pub use pair::{
