@@ -45,42 +45,9 @@ fn apply_gain(s: [u8; 3], g: u32) -> [u8; 3] {
     [f(s[0]), f(s[1]), f(s[2])]
 }
 
-/// Taps ahead of the current one whose source lines are prefetched: fresh
-/// camera frames are not in cache, and a bilinear walk along a curved row is
-/// not a pattern the hardware prefetcher follows well.
-const PREFETCH_AHEAD: usize = 24;
-
-#[inline(always)]
-fn prefetch(img: &InputImage<'_>, t: &Tap) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        let bpp = match img.format {
-            InputFormat::Rgb24 => 3,
-            InputFormat::Yuyv => 2,
-            InputFormat::Nv12 | InputFormat::Grey => 1,
-        };
-        let i = usize::from(t.y) * img.stride + usize::from(t.x) * bpp;
-        for off in [i, i + img.stride] {
-            if let Some(p) = img.data.get(off) {
-                // SAFETY: a prefetch is a hint; `p` points into the slice.
-                unsafe {
-                    std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
-                        (p as *const u8).cast(),
-                    )
-                };
-            }
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (img, t);
-}
-
 /// One camera alone, monomorphised per pixel format (the bulk of the panorama).
 fn single<S: Sampler>(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]) {
-    for (k, (px, t)) in out.chunks_exact_mut(3).zip(taps).enumerate() {
-        if let Some(ahead) = taps.get(k + PREFETCH_AHEAD) {
-            prefetch(img, ahead);
-        }
+    for (px, t) in out.chunks_exact_mut(3).zip(taps) {
         let s = S::sample(
             img,
             usize::from(t.x),
@@ -102,7 +69,53 @@ fn single_dyn(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]) {
 }
 
 /// Both cameras of an overlap live: blend, and collect gain statistics.
-fn dual(
+/// Monomorphised for the usual case of one pixel format across the rig.
+fn dual_same(
+    a: &InputImage<'_>,
+    b: &InputImage<'_>,
+    taps: &[Tap],
+    ga: u32,
+    gb: u32,
+    out: &mut [u8],
+    acc: &mut PairAcc,
+) {
+    match a.format {
+        InputFormat::Rgb24 => dual::<Rgb24, Rgb24>(a, b, taps, ga, gb, out, acc),
+        InputFormat::Yuyv => dual::<Yuyv, Yuyv>(a, b, taps, ga, gb, out, acc),
+        InputFormat::Nv12 => dual::<Nv12, Nv12>(a, b, taps, ga, gb, out, acc),
+        InputFormat::Grey => dual::<Grey, Grey>(a, b, taps, ga, gb, out, acc),
+    }
+}
+
+/// Sampling through the per-pixel format switch, for rigs mixing formats.
+#[derive(Debug)]
+struct AnyFormat;
+
+impl Sampler for AnyFormat {
+    #[inline(always)]
+    fn sample(img: &InputImage<'_>, x: usize, y: usize, fx: u32, fy: u32) -> [u8; 3] {
+        match img.format {
+            InputFormat::Rgb24 => Rgb24::sample(img, x, y, fx, fy),
+            InputFormat::Yuyv => Yuyv::sample(img, x, y, fx, fy),
+            InputFormat::Nv12 => Nv12::sample(img, x, y, fx, fy),
+            InputFormat::Grey => Grey::sample(img, x, y, fx, fy),
+        }
+    }
+}
+
+#[inline(always)]
+fn sample_tap<S: Sampler>(img: &InputImage<'_>, t: &Tap) -> [u8; 3] {
+    S::sample(
+        img,
+        usize::from(t.x),
+        usize::from(t.y),
+        u32::from(t.fx),
+        u32::from(t.fy),
+    )
+}
+
+/// The blend loop: arc/feather weights × gains, plus overlap sums.
+fn dual<A: Sampler, B: Sampler>(
     a: &InputImage<'_>,
     b: &InputImage<'_>,
     taps: &[Tap],
@@ -112,17 +125,9 @@ fn dual(
     acc: &mut PairAcc,
 ) {
     let (mut sum_a, mut sum_b) = (0u64, 0u64);
-    for (k, (px, t)) in out
-        .chunks_exact_mut(3)
-        .zip(taps.chunks_exact(2))
-        .enumerate()
-    {
-        if let Some(ahead) = taps.get(2 * (k + PREFETCH_AHEAD)..2 * (k + PREFETCH_AHEAD) + 2) {
-            prefetch(a, &ahead[0]);
-            prefetch(b, &ahead[1]);
-        }
-        let sa = sample_dyn(a, &t[0]);
-        let sb = sample_dyn(b, &t[1]);
+    for (px, t) in out.chunks_exact_mut(3).zip(taps.chunks_exact(2)) {
+        let sa = sample_tap::<A>(a, &t[0]);
+        let sb = sample_tap::<B>(b, &t[1]);
         let wa = ga * u32::from(t[0].w);
         let wb = gb * u32::from(t[1].w);
         for c in 0..3 {
@@ -210,7 +215,11 @@ fn stitch_run(
         (Some(a), Some(b)) => {
             let mut scratch = PairAcc::default();
             let slot = acc.get_mut(usize::from(run.pair)).unwrap_or(&mut scratch);
-            dual(a, b, taps, gain(run.a), gain(run.b), rgb, slot);
+            if a.format == b.format {
+                dual_same(a, b, taps, gain(run.a), gain(run.b), rgb, slot);
+            } else {
+                dual::<AnyFormat, AnyFormat>(a, b, taps, gain(run.a), gain(run.b), rgb, slot);
+            }
             true
         }
         (Some(a), None) => {
