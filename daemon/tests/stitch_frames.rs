@@ -249,3 +249,67 @@ fn stitcher_can_move_to_a_stage_thread() {
     fn is_send<T: Send>() {}
     is_send::<Stitcher>();
 }
+
+#[test]
+fn padded_strides_and_mixed_formats_match_packed_rgb() {
+    let models = ring(5, 320, 240, 134.25, NO_DIST, -5.0);
+    let opts = StitchOptions {
+        threads: 2,
+        gain_compensation: false,
+        ..StitchOptions::default()
+    };
+    let mut st = Stitcher::from_models(models, mapping(720, 180, 15.0, -20.0), opts).unwrap();
+    let sphere = synthetic_sphere(720, 360);
+    let frames = render_all(st.models(), &sphere_source(720, 360, &sphere));
+    // Camera 0 RGB with 64 bytes of row padding, 1 YUYV, 2 NV12, 3 GREY, 4 RGB.
+    let stride = 320 * 3 + 64;
+    let mut padded = vec![0xAAu8; stride * 240];
+    for (y, row) in frames[0].chunks(320 * 3).enumerate() {
+        padded[y * stride..y * stride + 320 * 3].copy_from_slice(row);
+    }
+    let yuyv = to_yuyv(&frames[1], 320, 240);
+    let nv12 = to_nv12(&frames[2], 320, 240);
+    let grey: Vec<u8> = frames[3]
+        .chunks(3)
+        .map(|p| rgb_to_yuv(p)[0].round() as u8)
+        .collect();
+    let mixed = [
+        Some(InputImage {
+            format: InputFormat::Rgb24,
+            width: 320,
+            height: 240,
+            stride,
+            data: &padded,
+        }),
+        Some(InputImage::packed(InputFormat::Yuyv, 320, 240, &yuyv)),
+        Some(InputImage::packed(InputFormat::Nv12, 320, 240, &nv12)),
+        Some(InputImage::packed(InputFormat::Grey, 320, 240, &grey)),
+        Some(InputImage::packed(InputFormat::Rgb24, 320, 240, &frames[4])),
+    ];
+    let reference = [
+        frames[0].clone(),
+        decode_reference(InputFormat::Yuyv, &yuyv, 320, 240),
+        decode_reference(InputFormat::Nv12, &nv12, 320, 240),
+        decode_reference(InputFormat::Grey, &grey, 320, 240),
+        frames[4].clone(),
+    ];
+    let a = stitch_once(&mut st, &mixed);
+    let ref_inputs = rgb_inputs(st.models(), &reference);
+    let b = stitch_once(&mut st, &ref_inputs);
+    assert_eq!(a.mask, b.mask);
+    let mean = a
+        .rgb
+        .iter()
+        .zip(&b.rgb)
+        .map(|(x, y)| f64::from(x.abs_diff(*y)))
+        .sum::<f64>()
+        / a.rgb.len() as f64;
+    assert!(mean < 0.8, "mean |diff| {mean:.3}");
+    // Camera 0's exclusive region (padded RGB) is bit-exact.
+    let cov = st.coverage();
+    for (i, &c) in cov.iter().enumerate() {
+        if c == 1 {
+            assert_eq!(&a.rgb[i * 3..i * 3 + 3], &b.rgb[i * 3..i * 3 + 3]);
+        }
+    }
+}
