@@ -11,7 +11,15 @@ use halo::stitch::{InputFormat, InputImage, StitchOptions, Stitcher};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-const FRAMES: usize = 40;
+/// Frames per measurement under `cargo bench`; `cargo test --benches` runs
+/// the same code once as a smoke test.
+fn frame_count() -> usize {
+    if std::env::args().any(|a| a == "--bench") {
+        40
+    } else {
+        2
+    }
+}
 
 /// CPU time of the calling thread: on a shared, loaded machine this is the
 /// single-threaded figure that other processes disturb least.
@@ -36,7 +44,8 @@ enum Clock {
 /// Minimum over the frames (the median is printed too).
 fn time_ms(label: &str, clock: Clock, mut f: impl FnMut()) -> f64 {
     f();
-    let mut t: Vec<f64> = (0..FRAMES)
+    let n = frame_count();
+    let mut t: Vec<f64> = (0..n)
         .map(|_| {
             let (s, c) = (Instant::now(), thread_cpu_ms());
             f();
@@ -51,7 +60,7 @@ fn time_ms(label: &str, clock: Clock, mut f: impl FnMut()) -> f64 {
     println!(
         "  {label:<34} {:8.3} ms {kind} (median {:.3} ms)",
         t[0],
-        t[FRAMES / 2]
+        t[n / 2]
     );
     t[0]
 }
@@ -129,7 +138,10 @@ fn main() {
     let (w, h) = (af.panorama.width as usize, af.panorama.height as usize);
     let (mut rgb, mut mask) = (vec![0u8; w * h * 3], vec![0u8; w * h]);
 
-    println!("stitch bench: 5 x 640x480 RGB24 -> {w}x{h} (+mask), min of {FRAMES} frames");
+    println!(
+        "stitch bench: 5 x 640x480 RGB24 -> {w}x{h} (+mask), min of {} frames",
+        frame_count()
+    );
     println!("  LUT build (once)                   {lut_ms:8.1} ms");
     let st1 = time_ms("halo stitch, 1 thread", Clock::Cpu, || {
         single.stitch(&inputs, &mut rgb, &mut mask).unwrap();
@@ -194,7 +206,11 @@ fn opencv(st: &Stitcher, frames: &[Vec<u8>], halo_rgb: &[u8], threads: usize, ha
         ));
     }
     let (w, h) = (st.mapping().width(), st.mapping().height());
-    let meta = format!("{{\"width\":{w},\"height\":{h},\"frames\":{FRAMES},\"threads\":{threads},\"cameras\":[{}]}}", cams.join(","));
+    let meta = format!(
+        "{{\"width\":{w},\"height\":{h},\"frames\":{},\"threads\":{threads},\"cameras\":[{}]}}",
+        frame_count(),
+        cams.join(",")
+    );
     std::fs::write(dir.join("meta.json"), meta).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/stitch_opencv.py");
     let py = python();
