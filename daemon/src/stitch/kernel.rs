@@ -24,22 +24,6 @@ pub(crate) struct FrameCtx<'f, 'a> {
 }
 
 #[inline(always)]
-fn sample_dyn(img: &InputImage<'_>, t: &Tap) -> [u8; 3] {
-    let (x, y, fx, fy) = (
-        usize::from(t.x),
-        usize::from(t.y),
-        u32::from(t.fx),
-        u32::from(t.fy),
-    );
-    match img.format {
-        InputFormat::Rgb24 => Rgb24::sample(img, x, y, fx, fy),
-        InputFormat::Yuyv => Yuyv::sample(img, x, y, fx, fy),
-        InputFormat::Nv12 => Nv12::sample(img, x, y, fx, fy),
-        InputFormat::Grey => Grey::sample(img, x, y, fx, fy),
-    }
-}
-
-#[inline(always)]
 fn apply_gain(s: [u8; 3], g: u32) -> [u8; 3] {
     let f = |v: u8| ((u32::from(v) * g + 128) >> 8).min(255) as u8;
     [f(s[0]), f(s[1]), f(s[2])]
@@ -55,7 +39,8 @@ fn single<S: Sampler>(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]
             u32::from(t.fx),
             u32::from(t.fy),
         );
-        px.copy_from_slice(&apply_gain(s, g));
+        // Unity gain (compensation off or settled at 1) skips the multiplies.
+        px.copy_from_slice(&if g == 256 { s } else { apply_gain(s, g) });
     }
 }
 
@@ -146,7 +131,7 @@ fn dual<A: Sampler, B: Sampler>(
 fn dual_one(img: &InputImage<'_>, taps: &[Tap], second: bool, g: u32, out: &mut [u8]) {
     let k = usize::from(second);
     for (px, t) in out.chunks_exact_mut(3).zip(taps.chunks_exact(2)) {
-        px.copy_from_slice(&apply_gain(sample_dyn(img, &t[k]), g));
+        px.copy_from_slice(&apply_gain(sample_tap::<AnyFormat>(img, &t[k]), g));
     }
 }
 
