@@ -13,6 +13,7 @@ pub mod notify;
 pub mod pipeline;
 pub mod run;
 pub mod shutdown;
+pub mod stitch;
 pub mod supervisor;
 
 pub use run::{run, Bus, Pipeline, Platform, Reload, RunError};
