@@ -1,0 +1,68 @@
+//! Tile plans: how an image wider than the model input is cut into model-sized crops.
+//!
+//! Tiles are scaled so the image height fills the model height. On a panorama the
+//! tiles wrap across 0°/360° and are spaced evenly around the circle, so every point,
+//! the seam included, lies at least `overlap` pixels inside some tile.
+
+use super::preprocess::Crop;
+
+/// Crops covering a `img_w`×`img_h` image for a model of `in_w`×`in_h`.
+/// `overlap_px` is in source pixels; `wrap` makes x periodic (panorama).
+pub fn plan_tiles(img_w: u32, img_h: u32, in_w: u32, in_h: u32, overlap_px: u32, wrap: bool) -> Vec<Crop> {
+    let (w, h) = (f64::from(img_w), f64::from(img_h));
+    let tile_w = (f64::from(in_w) * h / f64::from(in_h)).max(1.0);
+    let crop = |x0: f64, cw: f64| Crop { x0, y0: 0.0, w: cw, h, wrap };
+    if !wrap {
+        if w <= tile_w {
+            return vec![crop(0.0, w)];
+        }
+        let ov = f64::from(overlap_px).min(tile_w / 2.0);
+        let n = ((w - ov) / (tile_w - ov)).ceil().max(2.0);
+        let step = (w - tile_w) / (n - 1.0);
+        return (0..n as usize).map(|i| crop((i as f64 * step).round(), tile_w)).collect();
+    }
+    // Panorama: a tile never spans more than the whole circle.
+    let cw = tile_w.min(w);
+    let ov = f64::from(overlap_px).min(cw / 2.0);
+    let n = (w / (cw - ov)).ceil().max(2.0) as usize;
+    let step = w / n as f64;
+    (0..n).map(|i| crop((i as f64 * step).round(), cw)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_image_is_one_tile() {
+        let t = plan_tiles(768, 576, 512, 512, 64, false);
+        assert_eq!(t, vec![Crop { x0: 0.0, y0: 0.0, w: 768.0, h: 576.0, wrap: false }]);
+    }
+
+    #[test]
+    fn wide_image_tiles_cover_with_overlap() {
+        let t = plan_tiles(2000, 500, 512, 512, 64, false);
+        assert!(t.len() >= 4);
+        assert_eq!(t[0].x0, 0.0);
+        let last = t[t.len() - 1];
+        assert!((last.x0 + last.w - 2000.0).abs() <= 0.5);
+        for p in t.windows(2) {
+            assert!(p[0].x0 + p[0].w - p[1].x0 >= 64.0 - 0.5);
+        }
+    }
+
+    #[test]
+    fn panorama_tiles_wrap_and_every_column_is_well_inside_one() {
+        let t = plan_tiles(2048, 512, 512, 512, 64, true);
+        assert_eq!(t.len(), 5);
+        assert!(t.iter().all(|c| c.wrap && c.w == 512.0));
+        for x in 0..2048 {
+            let xf = f64::from(x) + 0.5;
+            let inside = t.iter().any(|c| {
+                let d = (xf - c.x0).rem_euclid(2048.0);
+                d >= 32.0 && d <= c.w - 32.0
+            });
+            assert!(inside, "column {x} not covered with margin");
+        }
+    }
+}
