@@ -14,7 +14,13 @@ pub struct Candidate {
     pub y2: f32,
     pub score: f32,
     pub class: u16,
+    /// Box touches a tile edge that cuts the image ([`CUT_LEFT`] | [`CUT_RIGHT`]): it may
+    /// show only part of the object.
+    pub cut: u8,
 }
+
+pub const CUT_LEFT: u8 = 1;
+pub const CUT_RIGHT: u8 = 2;
 
 /// Malformed output tensor.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -40,6 +46,7 @@ fn from_center(cx: f32, cy: f32, w: f32, h: f32, score: f32, class: usize) -> Ca
         y2: cy + h / 2.0,
         score,
         class: u16::try_from(class).unwrap_or(u16::MAX),
+        cut: 0,
     }
 }
 
@@ -113,7 +120,7 @@ pub fn decode(
                 }
                 push(
                     out,
-                    Candidate { x1: row[0], y1: row[1], x2: row[2], y2: row[3], score: s, class: cls.round() as u16 },
+                    Candidate { x1: row[0], y1: row[1], x2: row[2], y2: row[3], score: s, class: cls.round() as u16, cut: 0 },
                 );
             }
         }

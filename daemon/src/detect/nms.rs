@@ -17,10 +17,28 @@ pub fn iou(a: &Candidate, b: &Candidate, period: Option<f32>) -> f32 {
     }
 }
 
+/// Intersection over the area of `a` (how much of `a` lies inside `b`), periodic like [`iou`].
+pub fn covered(a: &Candidate, b: &Candidate, period: Option<f32>) -> f32 {
+    let one = |dx: f32| {
+        let iw = (a.x2.min(b.x2 + dx) - a.x1.max(b.x1 + dx)).max(0.0);
+        let ih = (a.y2.min(b.y2) - a.y1.max(b.y1)).max(0.0);
+        let area = (a.x2 - a.x1) * (a.y2 - a.y1);
+        if area > 0.0 { iw * ih / area } else { 0.0 }
+    };
+    match period {
+        None => one(0.0),
+        Some(p) => one(0.0).max(one(p)).max(one(-p)),
+    }
+}
+
+/// A box cut by a tile edge that lies mostly inside a kept box is a fragment of it.
+const FRAGMENT_COVERED: f32 = 0.6;
+
 /// Sort by score and suppress, in place: on return `boxes[..n]` are the kept boxes,
 /// best first, n ≤ `max_keep`. No allocation.
 pub fn nms_in_place(boxes: &mut [Candidate], iou_threshold: f32, period: Option<f32>, max_keep: usize) -> usize {
-    boxes.sort_unstable_by(|a, b| b.score.total_cmp(&a.score));
+    // Whole boxes first: a tile-edge fragment must not suppress the whole view of its object.
+    boxes.sort_unstable_by(|a, b| (a.cut != 0).cmp(&(b.cut != 0)).then(b.score.total_cmp(&a.score)));
     let mut kept = 0;
     for i in 0..boxes.len() {
         if kept >= max_keep {
@@ -29,7 +47,11 @@ pub fn nms_in_place(boxes: &mut [Candidate], iou_threshold: f32, period: Option<
         let cand = boxes[i];
         let suppressed = boxes[..kept]
             .iter()
-            .any(|k| k.class == cand.class && iou(k, &cand, period) > iou_threshold);
+            .any(|k| {
+                k.class == cand.class
+                    && (iou(k, &cand, period) > iou_threshold
+                        || (cand.cut != 0 && covered(&cand, k, period) > FRAGMENT_COVERED))
+            });
         if !suppressed {
             boxes[kept] = cand;
             kept += 1;
@@ -38,12 +60,85 @@ pub fn nms_in_place(boxes: &mut [Candidate], iou_threshold: f32, period: Option<
     kept
 }
 
+/// Join fragments of one object that is wider than the tile overlap: a box cut on its
+/// right and a same-class box cut on its left that overlap in x and mostly in y become
+/// their union. Works on `boxes[..n]` in place, returns the new count.
+pub fn merge_fragments(boxes: &mut [Candidate], mut n: usize, period: Option<f32>) -> usize {
+    use super::decode::{CUT_LEFT, CUT_RIGHT};
+    let mut i = 0;
+    while i < n {
+        let a = boxes[i];
+        let mut merged = false;
+        if a.cut & CUT_RIGHT != 0 {
+            for j in 0..n {
+                let b = boxes[j];
+                if j == i || b.class != a.class || b.cut & CUT_LEFT == 0 {
+                    continue;
+                }
+                let shifts = [0.0, period.unwrap_or(0.0), -period.unwrap_or(0.0)];
+                let Some(dx) = shifts.into_iter().find(|dx| b.x1 + dx < a.x2 && b.x2 + dx > a.x1 && b.x1 + dx > a.x1)
+                else {
+                    continue;
+                };
+                let ih = (a.y2.min(b.y2) - a.y1.max(b.y1)).max(0.0);
+                if ih < 0.5 * (a.y2 - a.y1).min(b.y2 - b.y1) {
+                    continue;
+                }
+                boxes[i] = Candidate {
+                    x1: a.x1,
+                    x2: b.x2 + dx,
+                    y1: a.y1.min(b.y1),
+                    y2: a.y2.max(b.y2),
+                    score: a.score.max(b.score),
+                    class: a.class,
+                    cut: (a.cut & !CUT_RIGHT) | (b.cut & !CUT_LEFT),
+                };
+                boxes.copy_within(j + 1..n, j);
+                n -= 1;
+                if j < i {
+                    i -= 1;
+                }
+                merged = true;
+                break;
+            }
+        }
+        // A merged box may still be cut on its right: try it again.
+        if !merged {
+            i += 1;
+        }
+    }
+    n
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn b(x1: f32, x2: f32, score: f32, class: u16) -> Candidate {
-        Candidate { x1, y1: 0.0, x2, y2: 10.0, score, class }
+        Candidate { x1, y1: 0.0, x2, y2: 10.0, score, class, cut: 0 }
+    }
+
+    #[test]
+    fn fragments_of_a_wide_object_merge_across_the_seam() {
+        use crate::detect::decode::{CUT_LEFT, CUT_RIGHT};
+        let right_cut = Candidate { cut: CUT_RIGHT, ..b(1800.0, 2100.0, 0.6, 3) };
+        let left_cut = Candidate { cut: CUT_LEFT, ..b(20.0, 300.0, 0.8, 3) };
+        let other = b(500.0, 600.0, 0.5, 3);
+        let mut v = vec![left_cut, other, right_cut];
+        let n = merge_fragments(&mut v, 3, Some(2048.0));
+        assert_eq!(n, 2);
+        let m = v[..n].iter().find(|c| c.x2 - c.x1 > 400.0).unwrap();
+        assert_eq!((m.x1, m.x2, m.score, m.cut), (1800.0, 2348.0, 0.8, 0));
+    }
+
+    #[test]
+    fn tile_edge_fragment_is_suppressed_even_with_higher_score() {
+        let whole = b(-50.0, 48.0, 0.7, 0);
+        let frag = Candidate { cut: crate::detect::decode::CUT_LEFT, ..b(0.0, 50.0, 0.9, 0) };
+        assert!(iou(&whole, &frag, None) < 0.5);
+        let mut v = vec![frag, whole];
+        assert_eq!(nms_in_place(&mut v, 0.5, Some(2048.0), 10), 1);
+        assert_eq!(v[0].score, 0.7);
     }
 
     #[test]

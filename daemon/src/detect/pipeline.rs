@@ -1,9 +1,9 @@
 //! The detector stage: preallocated buffers, tiling, one or more `run`s, decode,
 //! cross-tile NMS and mapping back to image / panorama coordinates.
 
-use super::decode::{decode, Candidate};
+use super::decode::{decode, Candidate, CUT_LEFT, CUT_RIGHT};
 use super::error::{LoadError, RunError};
-use super::nms::nms_in_place;
+use super::nms::{merge_fragments, nms_in_place};
 use super::preprocess::{InputFormat, RgbImage, TileSampler};
 use super::runtime::{check_session, open_session, ModelIo};
 use super::tiling::plan_tiles;
@@ -11,6 +11,9 @@ use halo_config::{Detector as DetectorCfg, DetectorFormat};
 use ort::session::Session;
 use ort::value::TensorRef;
 use std::time::{Duration, Instant};
+
+/// A box edge this close to a cutting tile edge (source px) marks a possible fragment.
+const CUT_MARGIN_PX: f64 = 2.0;
 
 /// Time spent per stage on the last call.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -104,6 +107,24 @@ impl Detector {
         &self.input
     }
 
+    /// Run the model on a ready input (`batch` × model input, model layout) and copy
+    /// out the first output's shape and values. For parity tests and benchmarks; allocates.
+    pub fn run_raw(&mut self, input: &[f32], batch: usize) -> Result<(Vec<i64>, Vec<f32>), RunError> {
+        if input.len() != batch * self.input_fmt.len() {
+            return Err(RunError::Inference(format!(
+                "input has {} values, expected {} for batch {batch}",
+                input.len(),
+                batch * self.input_fmt.len()
+            )));
+        }
+        let mut f16 = vec![half::f16::ZERO; if self.io.fp16 { input.len() } else { 0 }];
+        let outputs = infer(&mut self.session, &self.input_fmt, self.io.fp16, input, &mut f16, batch)?;
+        let (shape, data) = outputs[0]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| RunError::Output { tensor: self.io.output_name.clone(), reason: e.to_string() })?;
+        Ok((shape.to_vec(), data.to_vec()))
+    }
+
     /// Build tiles and buffers for `width`×`height` images; the per-frame path then
     /// allocates nothing. Called automatically when the size changes.
     pub fn prepare(&mut self, width: u32, height: u32, wrap: bool) {
@@ -171,6 +192,7 @@ impl Detector {
         let t0 = Instant::now();
         let period = wrap.then_some(img.width as f32);
         let kept = nms_in_place(&mut self.candidates, self.nms_iou, period, self.max_detections);
+        let kept = merge_fragments(&mut self.candidates, kept, period);
         self.candidates.truncate(kept);
         if let Some(p) = period {
             for c in &mut self.candidates {
@@ -215,10 +237,16 @@ impl Detector {
                 let p = &sampler.placement;
                 let (lo_x, hi_x) = (p.crop.x0, p.crop.x0 + p.crop.w);
                 let (lo_y, hi_y) = (p.crop.y0, p.crop.y0 + p.crop.h);
+                // Tile edges that cut the image (all of them on a panorama).
+                let cut_left = p.crop.wrap || lo_x > 0.0;
+                let cut_right = p.crop.wrap || hi_x < f64::from(plan.width);
                 for c in &mut candidates[start..] {
                     // Model pixels → source pixels, clipped to the tile's content.
-                    c.x1 = p.to_src_x(f64::from(c.x1)).clamp(lo_x, hi_x) as f32;
-                    c.x2 = p.to_src_x(f64::from(c.x2)).clamp(lo_x, hi_x) as f32;
+                    let (x1, x2) = (p.to_src_x(f64::from(c.x1)), p.to_src_x(f64::from(c.x2)));
+                    c.cut = if cut_left && x1 <= lo_x + CUT_MARGIN_PX { CUT_LEFT } else { 0 }
+                        | if cut_right && x2 >= hi_x - CUT_MARGIN_PX { CUT_RIGHT } else { 0 };
+                    c.x1 = x1.clamp(lo_x, hi_x) as f32;
+                    c.x2 = x2.clamp(lo_x, hi_x) as f32;
                     c.y1 = p.to_src_y(f64::from(c.y1)).clamp(lo_y, hi_y) as f32;
                     c.y2 = p.to_src_y(f64::from(c.y2)).clamp(lo_y, hi_y) as f32;
                 }

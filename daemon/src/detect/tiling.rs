@@ -34,9 +34,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn small_image_is_one_tile() {
+    fn image_no_wider_than_the_model_is_one_tile() {
+        let t = plan_tiles(640, 800, 512, 512, 64, false);
+        assert_eq!(t, vec![Crop { x0: 0.0, y0: 0.0, w: 640.0, h: 800.0, wrap: false }]);
+        // 4:3 at height 576: tiles are 576 px wide, two of them.
         let t = plan_tiles(768, 576, 512, 512, 64, false);
-        assert_eq!(t, vec![Crop { x0: 0.0, y0: 0.0, w: 768.0, h: 576.0, wrap: false }]);
+        assert_eq!(t.len(), 2);
+        assert_eq!((t[0].x0, t[1].x0, t[1].w), (0.0, 192.0, 576.0));
     }
 
     #[test]
