@@ -6,7 +6,13 @@ use halo::detect::{decode, Candidate, LoadError};
 use halo_config::DetectorFormat;
 use ort::value::{Shape, SymbolicDimensions, TensorElementType, ValueType};
 
-fn decoded(format: DetectorFormat, dims: [usize; 2], data: &[f32], nc: usize, thr: f32) -> Vec<Candidate> {
+fn decoded(
+    format: DetectorFormat,
+    dims: [usize; 2],
+    data: &[f32],
+    nc: usize,
+    thr: f32,
+) -> Vec<Candidate> {
     let mut out = Vec::with_capacity(64);
     decode(format, dims, data, nc, thr, &mut out).unwrap();
     out
@@ -22,7 +28,10 @@ fn yolov5_rows_use_objectness_times_class() {
     ];
     let out = decoded(DetectorFormat::Yolov5, [3, 7], &data, 2, 0.4);
     assert_eq!(out.len(), 2);
-    assert_eq!((out[0].class, out[0].x1, out[0].y1, out[0].x2, out[0].y2), (1, 90.0, 45.0, 110.0, 55.0));
+    assert_eq!(
+        (out[0].class, out[0].x1, out[0].y1, out[0].x2, out[0].y2),
+        (1, 90.0, 45.0, 110.0, 55.0)
+    );
     assert!((out[0].score - 0.72).abs() < 1e-6);
     assert_eq!((out[1].class, out[1].x1, out[1].y2), (0, 25.0, 50.0));
     assert!((out[1].score - 0.42).abs() < 1e-6);
@@ -38,7 +47,10 @@ fn end2end_rows_are_corners_score_class() {
     ];
     let out = decoded(DetectorFormat::End2end, [4, 6], &data, 3, 0.35);
     assert_eq!(out.len(), 2);
-    assert_eq!((out[0].x1, out[0].y1, out[0].x2, out[0].y2, out[0].class), (10.0, 20.0, 30.0, 60.0, 2));
+    assert_eq!(
+        (out[0].x1, out[0].y1, out[0].x2, out[0].y2, out[0].class),
+        (10.0, 20.0, 30.0, 60.0, 2)
+    );
     assert_eq!(out[1].class, 0);
 }
 
@@ -90,18 +102,32 @@ fn model_mismatch_names_tensor_and_shapes() {
     let io = check_model(&cfg, &ok_in, &ok_out).unwrap();
     assert_eq!(io.fixed_batch, Some(1));
     let dyn_in = [("images:0".to_string(), tensor(&[-1, 512, 512, 3]))];
-    assert_eq!(check_model(&cfg, &dyn_in, &ok_out).unwrap().fixed_batch, None);
+    assert_eq!(
+        check_model(&cfg, &dyn_in, &ok_out).unwrap().fixed_batch,
+        None
+    );
 
     let nchw = [("images".to_string(), tensor(&[1, 3, 640, 640]))];
     let e = check_model(&cfg, &nchw, &ok_out).unwrap_err();
     let msg = e.to_string();
     assert!(matches!(e, LoadError::ModelMismatch { .. }));
-    assert!(msg.contains("images") && msg.contains("[1,3,640,640]") && msg.contains("[1,512,512,3]"), "{msg}");
+    assert!(
+        msg.contains("images") && msg.contains("[1,3,640,640]") && msg.contains("[1,512,512,3]"),
+        "{msg}"
+    );
 
     let yolo_out = [("output0".to_string(), tensor(&[1, 84, 8400]))];
-    let msg = check_model(&cfg, &ok_in, &yolo_out).unwrap_err().to_string();
-    assert!(msg.contains("output0") && msg.contains("[1,84,8400]") && msg.contains("end2end"), "{msg}");
-    assert_eq!(check_model(&cfg, &ok_in, &yolo_out).unwrap_err().kind(), halo::detect::ErrorKind::Config);
+    let msg = check_model(&cfg, &ok_in, &yolo_out)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("output0") && msg.contains("[1,84,8400]") && msg.contains("end2end"),
+        "{msg}"
+    );
+    assert_eq!(
+        check_model(&cfg, &ok_in, &yolo_out).unwrap_err().kind(),
+        halo::detect::ErrorKind::Config
+    );
 
     let mut v8 = cfg.clone();
     v8.format = DetectorFormat::Yolov8;

@@ -12,7 +12,9 @@ fn matches(report: &DetectReport, classes: &[String], bbox: [f32; 4]) -> Option<
         .iter()
         .filter(|d| classes.contains(&d.class))
         .map(|d| iou(d.bbox, bbox))
-        .fold(None, |best: Option<f32>, v| Some(best.map_or(v, |b| b.max(v))))
+        .fold(None, |best: Option<f32>, v| {
+            Some(best.map_or(v, |b| b.max(v)))
+        })
 }
 
 #[test]
@@ -24,9 +26,15 @@ fn photos_match_hand_labelled_boxes() {
         eprintln!("{}: {:?}", r.image, report.detections);
         for o in &r.objects {
             let best = matches(&report, &o.classes, o.bbox).unwrap_or(0.0);
-            eprintln!("  {:?} {:?}: best IoU {best:.2} (required: {})", o.classes, o.bbox, o.required);
+            eprintln!(
+                "  {:?} {:?}: best IoU {best:.2} (required: {})",
+                o.classes, o.bbox, o.required
+            );
             if o.required && best < 0.5 {
-                failures.push(format!("{}: {:?} at {:?} (best IoU {best:.2})", r.image, o.classes, o.bbox));
+                failures.push(format!(
+                    "{}: {:?} at {:?} (best IoU {best:.2})",
+                    r.image, o.classes, o.bbox
+                ));
             }
         }
     }

@@ -11,7 +11,9 @@ const PERSON: u16 = 0;
 /// person.jpg scaled to the panorama height, pasted with column offset `shift` (wrapping)
 /// on a grey panorama; returns the panorama and the person's reference box centre x.
 fn panorama(geom: &PanoramaGeometry, shift: i64) -> (Vec<u8>, f64) {
-    let src = image::open(fixtures().join("person.jpg")).unwrap().into_rgb8();
+    let src = image::open(fixtures().join("person.jpg"))
+        .unwrap()
+        .into_rgb8();
     let s = f64::from(geom.height) / f64::from(src.height());
     let sw = (f64::from(src.width()) * s).round() as u32;
     let src = image::imageops::resize(&src, sw, geom.height, image::imageops::FilterType::Triangle);
@@ -35,7 +37,10 @@ fn angle_diff(a: f64, b: f64) -> f64 {
 }
 
 fn persons(out: &heapless::Vec<PanoDetection, MAX_DETECTIONS>) -> Vec<PanoDetection> {
-    out.iter().filter(|d| d.class_id == PERSON).copied().collect()
+    out.iter()
+        .filter(|d| d.class_id == PERSON)
+        .copied()
+        .collect()
 }
 
 #[test]
@@ -47,23 +52,39 @@ fn person_on_the_seam_is_reported_once_at_the_right_bearing() {
     // Person centred on 0° (straddling the seam), then at 100° as a control.
     for (shift, name) in [(-281, "seam"), (288, "control")] {
         let (pano, cx) = panorama(&geom, shift);
-        let img = RgbImage { width: geom.width, height: geom.height, data: &pano };
-        det.detect_panorama(&img, None, &geom, &af.detector.obstacle_classes, &mut out).unwrap();
+        let img = RgbImage {
+            width: geom.width,
+            height: geom.height,
+            data: &pano,
+        };
+        det.detect_panorama(&img, None, &geom, &af.detector.obstacle_classes, &mut out)
+            .unwrap();
         let p = persons(&out);
         eprintln!("{name}: {p:?}");
         assert_eq!(p.len(), 1, "{name}: expected one person, got {p:?}");
         let want = geom.azimuth_deg(cx);
-        assert!(angle_diff(p[0].bearing_deg, want) < 2.0, "{name}: bearing {} want {want}", p[0].bearing_deg);
+        assert!(
+            angle_diff(p[0].bearing_deg, want) < 2.0,
+            "{name}: bearing {} want {want}",
+            p[0].bearing_deg
+        );
         assert!(p[0].obstacle);
         assert!((0.0..360.0).contains(&p[0].bearing_deg));
         // Person box is ~100 px wide at 2048 px / 360°.
-        assert!(p[0].width_deg > 10.0 && p[0].width_deg < 25.0, "{}", p[0].width_deg);
+        assert!(
+            p[0].width_deg > 10.0 && p[0].width_deg < 25.0,
+            "{}",
+            p[0].width_deg
+        );
         let b = p[0].bbox;
         assert!((p[0].bottom_elevation_deg - geom.elevation_deg(f64::from(b[3]))).abs() < 1e-9);
         assert!((p[0].top_elevation_deg - geom.elevation_deg(f64::from(b[1]))).abs() < 1e-9);
         assert!(p[0].height_deg > 0.0);
         if name == "seam" {
-            assert!(b[0] < 0.0 || b[2] > geom.width as f32, "seam box should straddle: {b:?}");
+            assert!(
+                b[0] < 0.0 || b[2] > geom.width as f32,
+                "seam box should straddle: {b:?}"
+            );
         }
     }
     assert!(det.tile_count() >= 5);
@@ -75,12 +96,26 @@ fn detections_in_invalid_mask_regions_are_dropped() {
     let geom = PanoramaGeometry::from_config(&af.panorama);
     let mut det = Detector::new(&af.detector).unwrap();
     let (pano, cx) = panorama(&geom, 288);
-    let img = RgbImage { width: geom.width, height: geom.height, data: &pano };
+    let img = RgbImage {
+        width: geom.width,
+        height: geom.height,
+        data: &pano,
+    };
     let (w, h) = (geom.width as usize, geom.height as usize);
     let mut mask = vec![255u8; w * h];
     let mut out = heapless::Vec::new();
-    det.detect_panorama(&img, Some(&Mask { width: geom.width, height: geom.height, data: &mask }), &geom, &[], &mut out)
-        .unwrap();
+    det.detect_panorama(
+        &img,
+        Some(&Mask {
+            width: geom.width,
+            height: geom.height,
+            data: &mask,
+        }),
+        &geom,
+        &[],
+        &mut out,
+    )
+    .unwrap();
     assert_eq!(persons(&out).len(), 1, "all valid: person kept");
     // Mark the person's columns unseen.
     for y in 0..h {
@@ -88,8 +123,18 @@ fn detections_in_invalid_mask_regions_are_dropped() {
             mask[y * w + x] = 0;
         }
     }
-    det.detect_panorama(&img, Some(&Mask { width: geom.width, height: geom.height, data: &mask }), &geom, &[], &mut out)
-        .unwrap();
+    det.detect_panorama(
+        &img,
+        Some(&Mask {
+            width: geom.width,
+            height: geom.height,
+            data: &mask,
+        }),
+        &geom,
+        &[],
+        &mut out,
+    )
+    .unwrap();
     assert!(persons(&out).is_empty(), "masked person reported: {out:?}");
 }
 
@@ -99,8 +144,14 @@ fn wrong_frame_size_is_rejected() {
     let geom = PanoramaGeometry::from_config(&af.panorama);
     let mut det = Detector::new(&af.detector).unwrap();
     let data = vec![0u8; 100 * 50 * 3];
-    let img = RgbImage { width: 100, height: 50, data: &data };
+    let img = RgbImage {
+        width: 100,
+        height: 50,
+        data: &data,
+    };
     let mut out = heapless::Vec::new();
-    let err = det.detect_panorama(&img, None, &geom, &[], &mut out).unwrap_err();
+    let err = det
+        .detect_panorama(&img, None, &geom, &[], &mut out)
+        .unwrap_err();
     assert_eq!(err.kind(), halo::detect::ErrorKind::BadInput);
 }

@@ -13,8 +13,14 @@ fn lookup_order_env_then_config_then_setup_location() {
     std::fs::write(&a, b"x").unwrap();
     std::fs::write(&b, b"x").unwrap();
     let root = dir.path().join("root");
-    assert_eq!(find_library(Some(OsString::from(&a)), Some(&b), &root).unwrap(), a);
-    assert_eq!(find_library(Some(OsString::new()), Some(&b), &root).unwrap(), b);
+    assert_eq!(
+        find_library(Some(OsString::from(&a)), Some(&b), &root).unwrap(),
+        a
+    );
+    assert_eq!(
+        find_library(Some(OsString::new()), Some(&b), &root).unwrap(),
+        b
+    );
     assert_eq!(find_library(None, Some(&b), &root).unwrap(), b);
 
     // Setup location: <root>/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so*
@@ -24,7 +30,10 @@ fn lookup_order_env_then_config_then_setup_location() {
     std::fs::write(capi.join("libonnxruntime_providers_shared.so"), b"x").unwrap();
     assert!(setup_library(&root).is_none());
     std::fs::write(capi.join("libonnxruntime.so.1.24.4"), b"x").unwrap();
-    assert_eq!(find_library(None, None, &root).unwrap(), capi.join("libonnxruntime.so.1.24.4"));
+    assert_eq!(
+        find_library(None, None, &root).unwrap(),
+        capi.join("libonnxruntime.so.1.24.4")
+    );
 }
 
 #[test]
@@ -33,13 +42,19 @@ fn missing_library_errors_name_path_and_version() {
     let gone = dir.path().join("nope/libonnxruntime.so");
     let e = find_library(Some(gone.clone().into()), None, dir.path()).unwrap_err();
     let msg = e.to_string();
-    assert!(msg.contains(&gone.display().to_string()) && msg.contains(&needed_version()), "{msg}");
+    assert!(
+        msg.contains(&gone.display().to_string()) && msg.contains(&needed_version()),
+        "{msg}"
+    );
     assert!(msg.contains("ORT_DYLIB_PATH"), "{msg}");
     assert_eq!(e.kind(), ErrorKind::Config);
     let e = find_library(None, None, dir.path()).unwrap_err();
     let msg = e.to_string();
     assert!(matches!(e, LoadError::LibraryNotFound { .. }));
-    assert!(msg.contains(".venv/lib/python3*") && msg.contains(">= 1.24"), "{msg}");
+    assert!(
+        msg.contains(".venv/lib/python3*") && msg.contains(">= 1.24"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -57,5 +72,8 @@ fn unloadable_library_is_a_config_error() {
     let e = Detector::new(&cfg).unwrap_err();
     let msg = e.to_string();
     assert_eq!(e.kind(), ErrorKind::Config, "{msg}");
-    assert!(msg.contains(&fake.display().to_string()) && msg.contains(&needed_version()), "{msg}");
+    assert!(
+        msg.contains(&fake.display().to_string()) && msg.contains(&needed_version()),
+        "{msg}"
+    );
 }

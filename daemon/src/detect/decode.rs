@@ -71,7 +71,12 @@ pub fn decode(
     score_threshold: f32,
     out: &mut Vec<Candidate>,
 ) -> Result<(), DecodeError> {
-    let err = || DecodeError { format: format.name(), dims, len: data.len(), classes: n_classes };
+    let err = || DecodeError {
+        format: format.name(),
+        dims,
+        len: data.len(),
+        classes: n_classes,
+    };
     if data.len() != dims[0] * dims[1] {
         return Err(err());
     }
@@ -115,12 +120,22 @@ pub fn decode(
             }
             for row in data.chunks_exact(6) {
                 let (s, cls) = (row[4], row[5]);
-                if !(s >= score_threshold) || !(cls >= 0.0) || cls.round() as usize >= n_classes {
+                // Written so NaN scores or classes are rejected too.
+                let keep = s >= score_threshold && cls >= 0.0 && (cls.round() as usize) < n_classes;
+                if !keep {
                     continue;
                 }
                 push(
                     out,
-                    Candidate { x1: row[0], y1: row[1], x2: row[2], y2: row[3], score: s, class: cls.round() as u16, cut: 0 },
+                    Candidate {
+                        x1: row[0],
+                        y1: row[1],
+                        x2: row[2],
+                        y2: row[3],
+                        score: s,
+                        class: cls.round() as u16,
+                        cut: 0,
+                    },
                 );
             }
         }

@@ -27,13 +27,22 @@ pub enum LoadError {
     )]
     LibraryNotFound { tried: String, needed: String },
     #[error("onnxruntime library {path}: {reason}; need onnxruntime >= {needed}")]
-    LibraryUnusable { path: PathBuf, reason: String, needed: String },
+    LibraryUnusable {
+        path: PathBuf,
+        reason: String,
+        needed: String,
+    },
     #[error("detector.model = {path}: file not found (run models/convert-centernet for the default model)")]
     ModelMissing { path: PathBuf },
     #[error("detector.model = {path}: cannot load model: {reason}")]
     ModelCorrupt { path: PathBuf, reason: String },
     #[error("detector.model = {path}: {tensor}: expected {expected}, model has {found}")]
-    ModelMismatch { path: PathBuf, tensor: String, expected: String, found: String },
+    ModelMismatch {
+        path: PathBuf,
+        tensor: String,
+        expected: String,
+        found: String,
+    },
     #[error("onnxruntime session setup failed: {0}")]
     Backend(String),
 }
@@ -53,7 +62,13 @@ impl LoadError {
 #[non_exhaustive]
 pub enum RunError {
     #[error("frame is {width}x{height} with {len} bytes, expected {exp_width}x{exp_height} RGB")]
-    FrameSize { width: u32, height: u32, len: usize, exp_width: u32, exp_height: u32 },
+    FrameSize {
+        width: u32,
+        height: u32,
+        len: usize,
+        exp_width: u32,
+        exp_height: u32,
+    },
     #[error("mask has {len} bytes, expected {expected}")]
     MaskSize { len: usize, expected: usize },
     #[error("inference failed: {0}")]

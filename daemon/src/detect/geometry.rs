@@ -66,7 +66,8 @@ mod tests {
             assert!((g.elevation_deg(g.row_of_elevation(el)) - el).abs() < 1e-9);
         }
         // Horizon row from the CONTRACT formula.
-        let r0 = 15f64.to_radians().tan() / (15f64.to_radians().tan() + 20f64.to_radians().tan()) * 512.0;
+        let r0 = 15f64.to_radians().tan() / (15f64.to_radians().tan() + 20f64.to_radians().tan())
+            * 512.0;
         assert!((g.row_of_elevation(0.0) - r0).abs() < 1e-9);
     }
 }

@@ -9,7 +9,11 @@ pub fn iou(a: &Candidate, b: &Candidate, period: Option<f32>) -> f32 {
         let ih = (a.y2.min(b.y2) - a.y1.max(b.y1)).max(0.0);
         let inter = iw * ih;
         let union = (a.x2 - a.x1) * (a.y2 - a.y1) + (b.x2 - b.x1) * (b.y2 - b.y1) - inter;
-        if union > 0.0 { inter / union } else { 0.0 }
+        if union > 0.0 {
+            inter / union
+        } else {
+            0.0
+        }
     };
     match period {
         None => one(0.0),
@@ -23,7 +27,11 @@ pub fn covered(a: &Candidate, b: &Candidate, period: Option<f32>) -> f32 {
         let iw = (a.x2.min(b.x2 + dx) - a.x1.max(b.x1 + dx)).max(0.0);
         let ih = (a.y2.min(b.y2) - a.y1.max(b.y1)).max(0.0);
         let area = (a.x2 - a.x1) * (a.y2 - a.y1);
-        if area > 0.0 { iw * ih / area } else { 0.0 }
+        if area > 0.0 {
+            iw * ih / area
+        } else {
+            0.0
+        }
     };
     match period {
         None => one(0.0),
@@ -36,22 +44,29 @@ const FRAGMENT_COVERED: f32 = 0.6;
 
 /// Sort by score and suppress, in place: on return `boxes[..n]` are the kept boxes,
 /// best first, n ≤ `max_keep`. No allocation.
-pub fn nms_in_place(boxes: &mut [Candidate], iou_threshold: f32, period: Option<f32>, max_keep: usize) -> usize {
+pub fn nms_in_place(
+    boxes: &mut [Candidate],
+    iou_threshold: f32,
+    period: Option<f32>,
+    max_keep: usize,
+) -> usize {
     // Whole boxes first: a tile-edge fragment must not suppress the whole view of its object.
-    boxes.sort_unstable_by(|a, b| (a.cut != 0).cmp(&(b.cut != 0)).then(b.score.total_cmp(&a.score)));
+    boxes.sort_unstable_by(|a, b| {
+        (a.cut != 0)
+            .cmp(&(b.cut != 0))
+            .then(b.score.total_cmp(&a.score))
+    });
     let mut kept = 0;
     for i in 0..boxes.len() {
         if kept >= max_keep {
             break;
         }
         let cand = boxes[i];
-        let suppressed = boxes[..kept]
-            .iter()
-            .any(|k| {
-                k.class == cand.class
-                    && (iou(k, &cand, period) > iou_threshold
-                        || (cand.cut != 0 && covered(&cand, k, period) > FRAGMENT_COVERED))
-            });
+        let suppressed = boxes[..kept].iter().any(|k| {
+            k.class == cand.class
+                && (iou(k, &cand, period) > iou_threshold
+                    || (cand.cut != 0 && covered(&cand, k, period) > FRAGMENT_COVERED))
+        });
         if !suppressed {
             boxes[kept] = cand;
             kept += 1;
@@ -68,38 +83,38 @@ pub fn merge_fragments(boxes: &mut [Candidate], mut n: usize, period: Option<f32
     let mut i = 0;
     while i < n {
         let a = boxes[i];
-        let mut merged = false;
-        if a.cut & CUT_RIGHT != 0 {
-            for j in 0..n {
+        let partner = if a.cut & CUT_RIGHT == 0 {
+            None
+        } else {
+            (0..n).find_map(|j| {
                 let b = boxes[j];
                 if j == i || b.class != a.class || b.cut & CUT_LEFT == 0 {
-                    continue;
+                    return None;
                 }
                 let shifts = [0.0, period.unwrap_or(0.0), -period.unwrap_or(0.0)];
-                let Some(dx) = shifts.into_iter().find(|dx| b.x1 + dx < a.x2 && b.x2 + dx > a.x1 && b.x1 + dx > a.x1)
-                else {
-                    continue;
-                };
+                let dx = shifts
+                    .into_iter()
+                    .find(|dx| b.x1 + dx < a.x2 && b.x2 + dx > a.x1 && b.x1 + dx > a.x1)?;
                 let ih = (a.y2.min(b.y2) - a.y1.max(b.y1)).max(0.0);
-                if ih < 0.5 * (a.y2 - a.y1).min(b.y2 - b.y1) {
-                    continue;
-                }
-                boxes[i] = Candidate {
-                    x1: a.x1,
-                    x2: b.x2 + dx,
-                    y1: a.y1.min(b.y1),
-                    y2: a.y2.max(b.y2),
-                    score: a.score.max(b.score),
-                    class: a.class,
-                    cut: (a.cut & !CUT_RIGHT) | (b.cut & !CUT_LEFT),
-                };
-                boxes.copy_within(j + 1..n, j);
-                n -= 1;
-                if j < i {
-                    i -= 1;
-                }
-                merged = true;
-                break;
+                (ih >= 0.5 * (a.y2 - a.y1).min(b.y2 - b.y1)).then_some((j, dx))
+            })
+        };
+        let merged = partner.is_some();
+        if let Some((j, dx)) = partner {
+            let b = boxes[j];
+            boxes[i] = Candidate {
+                x1: a.x1,
+                x2: b.x2 + dx,
+                y1: a.y1.min(b.y1),
+                y2: a.y2.max(b.y2),
+                score: a.score.max(b.score),
+                class: a.class,
+                cut: (a.cut & !CUT_RIGHT) | (b.cut & !CUT_LEFT),
+            };
+            boxes.copy_within(j + 1..n, j);
+            n -= 1;
+            if j < i {
+                i -= 1;
             }
         }
         // A merged box may still be cut on its right: try it again.
@@ -115,14 +130,28 @@ mod tests {
     use super::*;
 
     fn b(x1: f32, x2: f32, score: f32, class: u16) -> Candidate {
-        Candidate { x1, y1: 0.0, x2, y2: 10.0, score, class, cut: 0 }
+        Candidate {
+            x1,
+            y1: 0.0,
+            x2,
+            y2: 10.0,
+            score,
+            class,
+            cut: 0,
+        }
     }
 
     #[test]
     fn fragments_of_a_wide_object_merge_across_the_seam() {
         use crate::detect::decode::{CUT_LEFT, CUT_RIGHT};
-        let right_cut = Candidate { cut: CUT_RIGHT, ..b(1800.0, 2100.0, 0.6, 3) };
-        let left_cut = Candidate { cut: CUT_LEFT, ..b(20.0, 300.0, 0.8, 3) };
+        let right_cut = Candidate {
+            cut: CUT_RIGHT,
+            ..b(1800.0, 2100.0, 0.6, 3)
+        };
+        let left_cut = Candidate {
+            cut: CUT_LEFT,
+            ..b(20.0, 300.0, 0.8, 3)
+        };
         let other = b(500.0, 600.0, 0.5, 3);
         let mut v = vec![left_cut, other, right_cut];
         let n = merge_fragments(&mut v, 3, Some(2048.0));
@@ -134,7 +163,10 @@ mod tests {
     #[test]
     fn tile_edge_fragment_is_suppressed_even_with_higher_score() {
         let whole = b(-50.0, 48.0, 0.7, 0);
-        let frag = Candidate { cut: crate::detect::decode::CUT_LEFT, ..b(0.0, 50.0, 0.9, 0) };
+        let frag = Candidate {
+            cut: crate::detect::decode::CUT_LEFT,
+            ..b(0.0, 50.0, 0.9, 0)
+        };
         assert!(iou(&whole, &frag, None) < 0.5);
         let mut v = vec![frag, whole];
         assert_eq!(nms_in_place(&mut v, 0.5, Some(2048.0), 10), 1);
@@ -143,7 +175,12 @@ mod tests {
 
     #[test]
     fn suppresses_same_class_only_and_keeps_best() {
-        let mut v = vec![b(0.0, 10.0, 0.5, 0), b(1.0, 11.0, 0.9, 0), b(1.0, 11.0, 0.8, 1), b(50.0, 60.0, 0.3, 0)];
+        let mut v = vec![
+            b(0.0, 10.0, 0.5, 0),
+            b(1.0, 11.0, 0.9, 0),
+            b(1.0, 11.0, 0.8, 1),
+            b(50.0, 60.0, 0.3, 0),
+        ];
         let n = nms_in_place(&mut v, 0.5, None, 10);
         assert_eq!(n, 3);
         assert_eq!(v[0].score, 0.9);

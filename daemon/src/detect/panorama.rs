@@ -87,7 +87,10 @@ impl Detector {
         if let Some(m) = mask {
             let expected = pano.width as usize * pano.height as usize;
             if m.data.len() != expected || m.width != pano.width || m.height != pano.height {
-                return Err(RunError::MaskSize { len: m.data.len(), expected });
+                return Err(RunError::MaskSize {
+                    len: m.data.len(),
+                    expected,
+                });
             }
         }
         self.run_tiles(pano, true)?;
@@ -104,7 +107,8 @@ impl Detector {
             let d = PanoDetection {
                 class_id: c.class,
                 score: c.score,
-                obstacle: obstacle_classes.is_empty() || obstacle_classes.contains(&usize::from(c.class)),
+                obstacle: obstacle_classes.is_empty()
+                    || obstacle_classes.contains(&usize::from(c.class)),
                 bearing_deg: geometry.azimuth_deg(f64::from(c.x1 + c.x2) / 2.0),
                 elevation_deg: geometry.elevation_deg(f64::from(c.y1 + c.y2) / 2.0),
                 width_deg: f64::from(c.x2 - c.x1) * deg_per_px,
@@ -130,8 +134,14 @@ mod tests {
     #[test]
     fn mask_fraction_wraps_and_counts() {
         // 10x2 mask, valid only in columns 0..2 and 8..10.
-        let data: Vec<u8> = (0..20).map(|i| u8::from(i % 10 < 2 || i % 10 >= 8)).collect();
-        let m = Mask { width: 10, height: 2, data: &data };
+        let data: Vec<u8> = (0..20)
+            .map(|i| u8::from(i % 10 < 2 || i % 10 >= 8))
+            .collect();
+        let m = Mask {
+            width: 10,
+            height: 2,
+            data: &data,
+        };
         assert_eq!(valid_fraction(&m, [-2.0, 0.0, 2.0, 2.0]), 1.0);
         assert_eq!(valid_fraction(&m, [3.0, 0.0, 7.0, 2.0]), 0.0);
     }

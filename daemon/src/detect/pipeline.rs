@@ -109,7 +109,11 @@ impl Detector {
 
     /// Run the model on a ready input (`batch` × model input, model layout) and copy
     /// out the first output's shape and values. For parity tests and benchmarks; allocates.
-    pub fn run_raw(&mut self, input: &[f32], batch: usize) -> Result<(Vec<i64>, Vec<f32>), RunError> {
+    pub fn run_raw(
+        &mut self,
+        input: &[f32],
+        batch: usize,
+    ) -> Result<(Vec<i64>, Vec<f32>), RunError> {
         if input.len() != batch * self.input_fmt.len() {
             return Err(RunError::Inference(format!(
                 "input has {} values, expected {} for batch {batch}",
@@ -118,22 +122,40 @@ impl Detector {
             )));
         }
         let mut f16 = vec![half::f16::ZERO; if self.io.fp16 { input.len() } else { 0 }];
-        let outputs = infer(&mut self.session, &self.input_fmt, self.io.fp16, input, &mut f16, batch)?;
-        let (shape, data) = outputs[0]
-            .try_extract_tensor::<f32>()
-            .map_err(|e| RunError::Output { tensor: self.io.output_name.clone(), reason: e.to_string() })?;
+        let outputs = infer(
+            &mut self.session,
+            &self.input_fmt,
+            self.io.fp16,
+            input,
+            &mut f16,
+            batch,
+        )?;
+        let (shape, data) =
+            outputs[0]
+                .try_extract_tensor::<f32>()
+                .map_err(|e| RunError::Output {
+                    tensor: self.io.output_name.clone(),
+                    reason: e.to_string(),
+                })?;
         Ok((shape.to_vec(), data.to_vec()))
     }
 
     /// Build tiles and buffers for `width`×`height` images; the per-frame path then
     /// allocates nothing. Called automatically when the size changes.
     pub fn prepare(&mut self, width: u32, height: u32, wrap: bool) {
-        if self.plan.as_ref().is_some_and(|p| p.width == width && p.height == height && p.wrap == wrap) {
+        if self
+            .plan
+            .as_ref()
+            .is_some_and(|p| p.width == width && p.height == height && p.wrap == wrap)
+        {
             return;
         }
         let f = &self.input_fmt;
         let crops = plan_tiles(width, height, f.width, f.height, self.overlap_px, wrap);
-        let samplers: Vec<TileSampler> = crops.iter().map(|c| TileSampler::new(*c, width, height, f)).collect();
+        let samplers: Vec<TileSampler> = crops
+            .iter()
+            .map(|c| TileSampler::new(*c, width, height, f))
+            .collect();
         let slots = match self.io.fixed_batch {
             Some(b) => b.max(1),
             None => samplers.len(),
@@ -150,11 +172,20 @@ impl Detector {
         let per_tile = usize::try_from(per_tile)
             .unwrap_or((f.width as usize / 8) * (f.height as usize / 8) * 2);
         self.candidates = Vec::with_capacity(per_tile * samplers.len());
-        self.plan = Some(Plan { width, height, wrap, samplers });
+        self.plan = Some(Plan {
+            width,
+            height,
+            wrap,
+            samplers,
+        });
     }
 
     /// Detect on a plain image (no wrap); boxes in image pixels, best first.
-    pub fn detect_image(&mut self, img: &RgbImage<'_>, out: &mut Vec<BoxDetection>) -> Result<Timing, RunError> {
+    pub fn detect_image(
+        &mut self,
+        img: &RgbImage<'_>,
+        out: &mut Vec<BoxDetection>,
+    ) -> Result<Timing, RunError> {
         self.run_tiles(img, false)?;
         let t0 = Instant::now();
         out.clear();
@@ -185,13 +216,20 @@ impl Detector {
         self.prepare(img.width, img.height, wrap);
         self.timing = Timing::default();
         self.candidates.clear();
-        let Some(plan) = self.plan.take() else { return Ok(()) };
+        let Some(plan) = self.plan.take() else {
+            return Ok(());
+        };
         let result = self.run_plan(&plan, img);
         self.plan = Some(plan);
         result?;
         let t0 = Instant::now();
         let period = wrap.then_some(img.width as f32);
-        let kept = nms_in_place(&mut self.candidates, self.nms_iou, period, self.max_detections);
+        let kept = nms_in_place(
+            &mut self.candidates,
+            self.nms_iou,
+            period,
+            self.max_detections,
+        );
         let kept = merge_fragments(&mut self.candidates, kept, period);
         self.candidates.truncate(kept);
         if let Some(p) = period {
@@ -207,8 +245,19 @@ impl Detector {
 
     fn run_plan(&mut self, plan: &Plan, img: &RgbImage<'_>) -> Result<(), RunError> {
         // Split borrows: the session's outputs borrow the session while we decode.
-        let Self { session, io, format, input_fmt, n_classes, score_threshold, input, input_f16, candidates, timing, .. } =
-            self;
+        let Self {
+            session,
+            io,
+            format,
+            input_fmt,
+            n_classes,
+            score_threshold,
+            input,
+            input_f16,
+            candidates,
+            timing,
+            ..
+        } = self;
         let len = input_fmt.len();
         let slots = input.len() / len.max(1);
         for chunk in plan.samplers.chunks(slots.max(1)) {
@@ -217,23 +266,43 @@ impl Detector {
                 sampler.fill(img, input_fmt, &mut input[slot * len..(slot + 1) * len]);
             }
             // A fixed batch runs full: stale slots are decoded but ignored below.
-            let batch = if io.fixed_batch.is_some() { slots } else { chunk.len() };
+            let batch = if io.fixed_batch.is_some() {
+                slots
+            } else {
+                chunk.len()
+            };
             let t1 = Instant::now();
             timing.pre += t1 - t0;
             let outputs = infer(session, input_fmt, io.fp16, input, input_f16, batch)?;
             let t2 = Instant::now();
             timing.infer += t2 - t1;
-            let bad = |reason: String| RunError::Output { tensor: io.output_name.clone(), reason };
-            let (shape, data) = outputs[0].try_extract_tensor::<f32>().map_err(|e| bad(e.to_string()))?;
+            let bad = |reason: String| RunError::Output {
+                tensor: io.output_name.clone(),
+                reason,
+            };
+            let (shape, data) = outputs[0]
+                .try_extract_tensor::<f32>()
+                .map_err(|e| bad(e.to_string()))?;
             if shape.len() != 3 || usize::try_from(shape[0]).ok() != Some(batch) {
                 return Err(bad(format!("shape {shape:?} for batch {batch}")));
             }
-            let dims = [usize::try_from(shape[1]).unwrap_or(0), usize::try_from(shape[2]).unwrap_or(0)];
+            let dims = [
+                usize::try_from(shape[1]).unwrap_or(0),
+                usize::try_from(shape[2]).unwrap_or(0),
+            ];
             let per = dims[0] * dims[1];
             for (slot, sampler) in chunk.iter().enumerate() {
                 let start = candidates.len();
                 let part = data.get(slot * per..(slot + 1) * per).unwrap_or(&[]);
-                decode(*format, dims, part, *n_classes, *score_threshold, candidates).map_err(|e| bad(e.to_string()))?;
+                decode(
+                    *format,
+                    dims,
+                    part,
+                    *n_classes,
+                    *score_threshold,
+                    candidates,
+                )
+                .map_err(|e| bad(e.to_string()))?;
                 let p = &sampler.placement;
                 let (lo_x, hi_x) = (p.crop.x0, p.crop.x0 + p.crop.w);
                 let (lo_y, hi_y) = (p.crop.y0, p.crop.y0 + p.crop.h);
@@ -243,8 +312,15 @@ impl Detector {
                 for c in &mut candidates[start..] {
                     // Model pixels → source pixels, clipped to the tile's content.
                     let (x1, x2) = (p.to_src_x(f64::from(c.x1)), p.to_src_x(f64::from(c.x2)));
-                    c.cut = if cut_left && x1 <= lo_x + CUT_MARGIN_PX { CUT_LEFT } else { 0 }
-                        | if cut_right && x2 >= hi_x - CUT_MARGIN_PX { CUT_RIGHT } else { 0 };
+                    c.cut = if cut_left && x1 <= lo_x + CUT_MARGIN_PX {
+                        CUT_LEFT
+                    } else {
+                        0
+                    } | if cut_right && x2 >= hi_x - CUT_MARGIN_PX {
+                        CUT_RIGHT
+                    } else {
+                        0
+                    };
                     c.x1 = x1.clamp(lo_x, hi_x) as f32;
                     c.x2 = x2.clamp(lo_x, hi_x) as f32;
                     c.y1 = p.to_src_y(f64::from(c.y1)).clamp(lo_y, hi_y) as f32;

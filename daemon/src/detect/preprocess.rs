@@ -44,7 +44,13 @@ impl Placement {
     pub fn new(crop: Crop, in_w: u32, in_h: u32, resize: Resize) -> Self {
         let (iw, ih) = (f64::from(in_w), f64::from(in_h));
         match resize {
-            Resize::Stretch => Self { crop, scale_x: iw / crop.w, scale_y: ih / crop.h, pad_x: 0.0, pad_y: 0.0 },
+            Resize::Stretch => Self {
+                crop,
+                scale_x: iw / crop.w,
+                scale_y: ih / crop.h,
+                pad_x: 0.0,
+                pad_y: 0.0,
+            },
             Resize::Letterbox => {
                 let s = (iw / crop.w).min(ih / crop.h);
                 // Content size in whole pixels, centred; padding split like the usual letterbox.
@@ -70,7 +76,7 @@ impl Placement {
     }
 }
 
-/// One bilinear tap pair along an axis; `None` index = padding.
+/// One bilinear tap pair along an axis; `inside == false` means padding.
 #[derive(Debug, Clone, Copy, Default)]
 struct Tap {
     i0: u32,
@@ -79,7 +85,27 @@ struct Tap {
     inside: bool,
 }
 
-fn axis_taps(out: &mut Vec<Tap>, n_out: u32, pad: f64, scale: f64, start: f64, len: f64, src_n: u32, wrap: bool) {
+/// One axis of a crop placement: output size, padding, scale and source span.
+struct Axis {
+    n_out: u32,
+    pad: f64,
+    scale: f64,
+    start: f64,
+    len: f64,
+    src_n: u32,
+    wrap: bool,
+}
+
+fn axis_taps(out: &mut Vec<Tap>, a: Axis) {
+    let Axis {
+        n_out,
+        pad,
+        scale,
+        start,
+        len,
+        src_n,
+        wrap,
+    } = a;
     out.clear();
     let n = i64::from(src_n);
     for o in 0..n_out {
@@ -94,11 +120,20 @@ fn axis_taps(out: &mut Vec<Tap>, n_out: u32, pad: f64, scale: f64, start: f64, l
         let f = s.floor();
         let w1 = (s - f) as f32;
         let idx = |i: i64| -> u32 {
-            let i = if wrap { i.rem_euclid(n) } else { i.clamp(0, n - 1) };
+            let i = if wrap {
+                i.rem_euclid(n)
+            } else {
+                i.clamp(0, n - 1)
+            };
             u32::try_from(i).unwrap_or(0)
         };
         let base = f as i64;
-        out.push(Tap { i0: idx(base), i1: idx(base + 1), w1, inside: true });
+        out.push(Tap {
+            i0: idx(base),
+            i1: idx(base + 1),
+            w1,
+            inside: true,
+        });
     }
 }
 
@@ -151,8 +186,27 @@ impl TileSampler {
         let placement = Placement::new(crop, fmt.width, fmt.height, fmt.resize);
         let mut xs = Vec::with_capacity(fmt.width as usize);
         let mut ys = Vec::with_capacity(fmt.height as usize);
-        axis_taps(&mut xs, fmt.width, placement.pad_x, placement.scale_x, crop.x0, crop.w, src_w, crop.wrap);
-        axis_taps(&mut ys, fmt.height, placement.pad_y, placement.scale_y, crop.y0, crop.h, src_h, false);
+        let p = &placement;
+        let x = Axis {
+            n_out: fmt.width,
+            pad: p.pad_x,
+            scale: p.scale_x,
+            start: crop.x0,
+            len: crop.w,
+            src_n: src_w,
+            wrap: crop.wrap,
+        };
+        let y = Axis {
+            n_out: fmt.height,
+            pad: p.pad_y,
+            scale: p.scale_y,
+            start: crop.y0,
+            len: crop.h,
+            src_n: src_h,
+            wrap: false,
+        };
+        axis_taps(&mut xs, x);
+        axis_taps(&mut ys, y);
         Self { placement, xs, ys }
     }
 
@@ -206,16 +260,33 @@ mod tests {
     use super::*;
 
     fn fmt(w: u32, h: u32, layout: Layout, order: ChannelOrder, resize: Resize) -> InputFormat {
-        InputFormat { width: w, height: h, layout, channel_order: order, scale: 1.0, resize }
+        InputFormat {
+            width: w,
+            height: h,
+            layout,
+            channel_order: order,
+            scale: 1.0,
+            resize,
+        }
     }
 
     #[test]
     fn letterbox_pads_114_and_centres() {
         // 4x2 red image into 8x8: scale 2, content 8x4, pad_y 2.
         let data: Vec<u8> = [255u8, 0, 0].repeat(8);
-        let img = RgbImage { width: 4, height: 2, data: &data };
+        let img = RgbImage {
+            width: 4,
+            height: 2,
+            data: &data,
+        };
         let f = fmt(8, 8, Layout::Nchw, ChannelOrder::Rgb, Resize::Letterbox);
-        let crop = Crop { x0: 0.0, y0: 0.0, w: 4.0, h: 2.0, wrap: false };
+        let crop = Crop {
+            x0: 0.0,
+            y0: 0.0,
+            w: 4.0,
+            h: 2.0,
+            wrap: false,
+        };
         let s = TileSampler::new(crop, 4, 2, &f);
         assert_eq!((s.placement.pad_x, s.placement.pad_y), (0.0, 2.0));
         let mut buf = vec![0.0; f.len()];
@@ -230,10 +301,22 @@ mod tests {
     #[test]
     fn bgr_nhwc_and_wrap() {
         // 4x1 image, pixel i = (i*10, i*10+1, i*10+2); crop starting at x=3 wraps to 0.
-        let data: Vec<u8> = (0..4u8).flat_map(|i| [i * 10, i * 10 + 1, i * 10 + 2]).collect();
-        let img = RgbImage { width: 4, height: 1, data: &data };
+        let data: Vec<u8> = (0..4u8)
+            .flat_map(|i| [i * 10, i * 10 + 1, i * 10 + 2])
+            .collect();
+        let img = RgbImage {
+            width: 4,
+            height: 1,
+            data: &data,
+        };
         let f = fmt(2, 1, Layout::Nhwc, ChannelOrder::Bgr, Resize::Stretch);
-        let crop = Crop { x0: 3.0, y0: 0.0, w: 2.0, h: 1.0, wrap: true };
+        let crop = Crop {
+            x0: 3.0,
+            y0: 0.0,
+            w: 2.0,
+            h: 1.0,
+            wrap: true,
+        };
         let s = TileSampler::new(crop, 4, 1, &f);
         let mut buf = vec![0.0; f.len()];
         s.fill(&img, &f, &mut buf);

@@ -34,16 +34,25 @@ pub struct TimingMs {
 impl From<Timing> for TimingMs {
     fn from(t: Timing) -> Self {
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
-        Self { pre: ms(t.pre), infer: ms(t.infer), post: ms(t.post) }
+        Self {
+            pre: ms(t.pre),
+            infer: ms(t.infer),
+            post: ms(t.post),
+        }
     }
 }
 
 /// Decode an image file (PNG/JPEG) into packed RGB8.
 pub fn load_rgb(image: &Path) -> Result<(u32, u32, Vec<u8>), DetectError> {
-    let bytes = std::fs::read(image)
-        .map_err(|e| DetectError::ImageRead { path: image.to_path_buf(), reason: e.to_string() })?;
+    let bytes = std::fs::read(image).map_err(|e| DetectError::ImageRead {
+        path: image.to_path_buf(),
+        reason: e.to_string(),
+    })?;
     let img = image::load_from_memory(&bytes)
-        .map_err(|e| DetectError::ImageDecode { path: image.to_path_buf(), reason: e.to_string() })?
+        .map_err(|e| DetectError::ImageDecode {
+            path: image.to_path_buf(),
+            reason: e.to_string(),
+        })?
         .into_rgb8();
     let (w, h) = img.dimensions();
     Ok((w, h, img.into_raw()))
@@ -54,21 +63,37 @@ pub fn report(classes: &[String], dets: &[BoxDetection], timing: Timing) -> Dete
     let detections = dets
         .iter()
         .map(|d| ReportDetection {
-            class: classes.get(usize::from(d.class_id)).cloned().unwrap_or_else(|| d.class_id.to_string()),
+            class: classes
+                .get(usize::from(d.class_id))
+                .cloned()
+                .unwrap_or_else(|| d.class_id.to_string()),
             class_id: d.class_id,
             score: d.score,
             bbox: d.bbox,
         })
         .collect();
-    DetectReport { detections, timing_ms: timing.into() }
+    DetectReport {
+        detections,
+        timing_ms: timing.into(),
+    }
 }
 
 /// Run the airframe's detector on one image of any size (tiled without wrap when it is
 /// wider than the model input). Corrupt images give [`ErrorKind::BadInput`](super::ErrorKind).
-pub fn detect_image(cfg: &halo_config::Airframe, image: &Path) -> Result<DetectReport, DetectError> {
+pub fn detect_image(
+    cfg: &halo_config::Airframe,
+    image: &Path,
+) -> Result<DetectReport, DetectError> {
     let (width, height, data) = load_rgb(image)?;
     let mut detector = Detector::new(&cfg.detector)?;
     let mut dets = Vec::new();
-    let timing = detector.detect_image(&RgbImage { width, height, data: &data }, &mut dets)?;
+    let timing = detector.detect_image(
+        &RgbImage {
+            width,
+            height,
+            data: &data,
+        },
+        &mut dets,
+    )?;
     Ok(report(&cfg.detector.classes, &dets, timing))
 }

@@ -27,16 +27,22 @@ pub fn setup_library(root: &Path) -> Option<PathBuf> {
     let mut pythons: Vec<PathBuf> = std::fs::read_dir(&lib)
         .ok()?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("python3")))
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("python3"))
+        })
         .collect();
     pythons.sort();
     for py in pythons {
         let capi = py.join("site-packages").join("onnxruntime").join("capi");
-        let Ok(entries) = std::fs::read_dir(&capi) else { continue };
+        let Ok(entries) = std::fs::read_dir(&capi) else {
+            continue;
+        };
         let mut libs: Vec<PathBuf> = entries
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| {
-                p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("libonnxruntime.so"))
+                p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("libonnxruntime.so"))
             })
             .collect();
         libs.sort();
@@ -72,7 +78,8 @@ pub fn find_library(
     setup_library(root).ok_or_else(|| LoadError::LibraryNotFound {
         tried: format!(
             "ORT_DYLIB_PATH (unset), detector.onnxruntime (unset), {}",
-            root.join(".venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so*").display()
+            root.join(".venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so*")
+                .display()
         ),
         needed,
     })
@@ -87,8 +94,16 @@ pub fn environment(cfg: &DetectorCfg) -> Result<Environment, LoadError> {
     if let Some(env) = slot.as_ref() {
         return Ok(env.clone());
     }
-    let path = find_library(std::env::var_os("ORT_DYLIB_PATH"), cfg.onnxruntime.as_deref(), &workspace_root())?;
-    let unusable = |reason: String| LoadError::LibraryUnusable { path: path.clone(), reason, needed: needed_version() };
+    let path = find_library(
+        std::env::var_os("ORT_DYLIB_PATH"),
+        cfg.onnxruntime.as_deref(),
+        &workspace_root(),
+    )?;
+    let unusable = |reason: String| LoadError::LibraryUnusable {
+        path: path.clone(),
+        reason,
+        needed: needed_version(),
+    };
     let env = ort::init_from(&path)
         .map_err(|e| unusable(e.to_string()))?
         .with_name("halo")
@@ -102,7 +117,9 @@ pub fn environment(cfg: &DetectorCfg) -> Result<Environment, LoadError> {
 pub fn open_session(cfg: &DetectorCfg) -> Result<Session, LoadError> {
     let env = environment(cfg)?;
     if !cfg.model.is_file() {
-        return Err(LoadError::ModelMissing { path: cfg.model.clone() });
+        return Err(LoadError::ModelMissing {
+            path: cfg.model.clone(),
+        });
     }
     let backend = |e: ort::Error<_>| LoadError::Backend(e.to_string());
     let providers: Vec<_> = cfg
@@ -124,7 +141,10 @@ pub fn open_session(cfg: &DetectorCfg) -> Result<Session, LoadError> {
         .map_err(backend)?;
     builder
         .commit_from_file(&cfg.model)
-        .map_err(|e| LoadError::ModelCorrupt { path: cfg.model.clone(), reason: e.to_string() })
+        .map_err(|e| LoadError::ModelCorrupt {
+            path: cfg.model.clone(),
+            reason: e.to_string(),
+        })
 }
 
 /// The model's tensors as the detector uses them, checked against the config.
@@ -140,7 +160,10 @@ pub struct ModelIo {
 }
 
 fn dims_str(d: &[i64]) -> String {
-    let parts: Vec<String> = d.iter().map(|v| if *v < 0 { "?".into() } else { v.to_string() }).collect();
+    let parts: Vec<String> = d
+        .iter()
+        .map(|v| if *v < 0 { "?".into() } else { v.to_string() })
+        .collect();
     format!("[{}]", parts.join(","))
 }
 
@@ -167,13 +190,19 @@ pub fn check_model(
         expected,
         found,
     };
-    let (in_name, in_type) = inputs.first().ok_or_else(|| mismatch("inputs", "1 input".into(), "none".into()))?;
+    let (in_name, in_type) = inputs
+        .first()
+        .ok_or_else(|| mismatch("inputs", "1 input".into(), "none".into()))?;
     let (in_w, in_h) = (i64::from(cfg.input_width), i64::from(cfg.input_height));
     let want_in = match cfg.layout {
         Layout::Nchw => [1, 3, in_h, in_w],
         Layout::Nhwc => [1, in_h, in_w, 3],
     };
-    let want_ty = if cfg.fp16 { TensorElementType::Float16 } else { TensorElementType::Float32 };
+    let want_ty = if cfg.fp16 {
+        TensorElementType::Float16
+    } else {
+        TensorElementType::Float32
+    };
     let expected_in = format!(
         "{} {} (detector.layout = {}, input-size = [{in_w}, {in_h}], fp16 = {})",
         dims_str(&want_in),
@@ -181,17 +210,24 @@ pub fn check_model(
         cfg.layout.name(),
         cfg.fp16
     );
-    let (ty, shape) = tensor_info(in_type).ok_or_else(|| mismatch(in_name, expected_in.clone(), "not a tensor".into()))?;
+    let (ty, shape) = tensor_info(in_type)
+        .ok_or_else(|| mismatch(in_name, expected_in.clone(), "not a tensor".into()))?;
     let found_in = format!("{} {}", dims_str(&shape), ty);
     let in_ok = ty == want_ty
         && shape.len() == 4
-        && shape.iter().zip(want_in).skip(1).all(|(f, w)| dim_ok(*f, w));
+        && shape
+            .iter()
+            .zip(want_in)
+            .skip(1)
+            .all(|(f, w)| dim_ok(*f, w));
     if !in_ok {
         return Err(mismatch(in_name, expected_in, found_in));
     }
     let fixed_batch = usize::try_from(shape[0]).ok();
 
-    let (out_name, out_type) = outputs.first().ok_or_else(|| mismatch("outputs", "1 output".into(), "none".into()))?;
+    let (out_name, out_type) = outputs
+        .first()
+        .ok_or_else(|| mismatch("outputs", "1 output".into(), "none".into()))?;
     let nc = i64::try_from(cfg.classes.len()).unwrap_or(i64::MAX);
     let (want_out, what) = match cfg.format {
         DetectorFormat::Yolov8 => ([-1, 4 + nc, -1], "[1, 4+classes, N]"),
@@ -202,12 +238,20 @@ pub fn check_model(
         "{what} float32 for detector.format = {} with {nc} classes",
         cfg.format.name()
     );
-    let (ty, shape) = tensor_info(out_type).ok_or_else(|| mismatch(out_name, expected_out.clone(), "not a tensor".into()))?;
+    let (ty, shape) = tensor_info(out_type)
+        .ok_or_else(|| mismatch(out_name, expected_out.clone(), "not a tensor".into()))?;
     let out_ok = ty == TensorElementType::Float32
         && shape.len() == 3
-        && shape.iter().zip(want_out).all(|(f, w)| w < 0 || dim_ok(*f, w));
+        && shape
+            .iter()
+            .zip(want_out)
+            .all(|(f, w)| w < 0 || dim_ok(*f, w));
     if !out_ok {
-        return Err(mismatch(out_name, expected_out, format!("{} {}", dims_str(&shape), ty)));
+        return Err(mismatch(
+            out_name,
+            expected_out,
+            format!("{} {}", dims_str(&shape), ty),
+        ));
     }
     Ok(ModelIo {
         input_name: in_name.clone(),
@@ -221,7 +265,9 @@ pub fn check_model(
 /// [`check_model`] on an open session.
 pub fn check_session(cfg: &DetectorCfg, session: &Session) -> Result<ModelIo, LoadError> {
     let collect = |o: &[ort::value::Outlet]| -> Vec<(String, ValueType)> {
-        o.iter().map(|o| (o.name().to_string(), o.dtype().clone())).collect()
+        o.iter()
+            .map(|o| (o.name().to_string(), o.dtype().clone()))
+            .collect()
     };
     check_model(cfg, &collect(session.inputs()), &collect(session.outputs()))
 }

@@ -8,10 +8,23 @@ use super::preprocess::Crop;
 
 /// Crops covering a `img_w`×`img_h` image for a model of `in_w`×`in_h`.
 /// `overlap_px` is in source pixels; `wrap` makes x periodic (panorama).
-pub fn plan_tiles(img_w: u32, img_h: u32, in_w: u32, in_h: u32, overlap_px: u32, wrap: bool) -> Vec<Crop> {
+pub fn plan_tiles(
+    img_w: u32,
+    img_h: u32,
+    in_w: u32,
+    in_h: u32,
+    overlap_px: u32,
+    wrap: bool,
+) -> Vec<Crop> {
     let (w, h) = (f64::from(img_w), f64::from(img_h));
     let tile_w = (f64::from(in_w) * h / f64::from(in_h)).max(1.0);
-    let crop = |x0: f64, cw: f64| Crop { x0, y0: 0.0, w: cw, h, wrap };
+    let crop = |x0: f64, cw: f64| Crop {
+        x0,
+        y0: 0.0,
+        w: cw,
+        h,
+        wrap,
+    };
     if !wrap {
         if w <= tile_w {
             return vec![crop(0.0, w)];
@@ -19,14 +32,18 @@ pub fn plan_tiles(img_w: u32, img_h: u32, in_w: u32, in_h: u32, overlap_px: u32,
         let ov = f64::from(overlap_px).min(tile_w / 2.0);
         let n = ((w - ov) / (tile_w - ov)).ceil().max(2.0);
         let step = (w - tile_w) / (n - 1.0);
-        return (0..n as usize).map(|i| crop((i as f64 * step).round(), tile_w)).collect();
+        return (0..n as usize)
+            .map(|i| crop((i as f64 * step).round(), tile_w))
+            .collect();
     }
     // Panorama: a tile never spans more than the whole circle.
     let cw = tile_w.min(w);
     let ov = f64::from(overlap_px).min(cw / 2.0);
     let n = (w / (cw - ov)).ceil().max(2.0) as usize;
     let step = w / n as f64;
-    (0..n).map(|i| crop((i as f64 * step).round(), cw)).collect()
+    (0..n)
+        .map(|i| crop((i as f64 * step).round(), cw))
+        .collect()
 }
 
 #[cfg(test)]
@@ -36,7 +53,16 @@ mod tests {
     #[test]
     fn image_no_wider_than_the_model_is_one_tile() {
         let t = plan_tiles(640, 800, 512, 512, 64, false);
-        assert_eq!(t, vec![Crop { x0: 0.0, y0: 0.0, w: 640.0, h: 800.0, wrap: false }]);
+        assert_eq!(
+            t,
+            vec![Crop {
+                x0: 0.0,
+                y0: 0.0,
+                w: 640.0,
+                h: 800.0,
+                wrap: false
+            }]
+        );
         // 4:3 at height 576: tiles are 576 px wide, two of them.
         let t = plan_tiles(768, 576, 512, 512, 64, false);
         assert_eq!(t.len(), 2);

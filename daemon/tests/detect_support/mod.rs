@@ -30,7 +30,11 @@ pub fn airframe() -> halo_config::Airframe {
 pub fn require_setup(model: &Path) {
     let lib = runtime::find_library(std::env::var_os("ORT_DYLIB_PATH"), None, &root());
     if !model.is_file() || lib.is_err() {
-        panic!("{SETUP_HINT}\n  model: {} (exists: {})\n  library: {lib:?}", model.display(), model.is_file());
+        panic!(
+            "{SETUP_HINT}\n  model: {} (exists: {})\n  library: {lib:?}",
+            model.display(),
+            model.is_file()
+        );
     }
 }
 
