@@ -14,7 +14,10 @@ use std::process::Command;
 fn yolov8_cfg() -> halo_config::Detector {
     let model = root().join("models/yolov8n-random.onnx");
     if !model.is_file() {
-        panic!("missing {}: run models/export-yolov8 (see models/README.md)", model.display());
+        panic!(
+            "missing {}: run models/export-yolov8 (see models/README.md)",
+            model.display()
+        );
     }
     require_setup(&model);
     let af = halo_config::load(&root().join("config/airframes/sim-5cam.toml")).unwrap();
@@ -38,8 +41,19 @@ fn ultralytics_export_decodes_like_the_reference() {
     assert_eq!(det.model_io().output_dims, [84, 2100]);
     let (w, h, data) = load_rgb(&fixtures().join("dog.jpg")).unwrap();
     let mut boxes = Vec::new();
-    det.detect_image(&RgbImage { width: w, height: h, data: &data }, &mut boxes).unwrap();
-    assert!(!boxes.is_empty(), "threshold 0 must keep candidates through NMS");
+    det.detect_image(
+        &RgbImage {
+            width: w,
+            height: h,
+            data: &data,
+        },
+        &mut boxes,
+    )
+    .unwrap();
+    assert!(
+        !boxes.is_empty(),
+        "threshold 0 must keep candidates through NMS"
+    );
 
     let input = det.last_input().to_vec();
     let (shape, raw) = det.run_raw(&input, 1).unwrap();
@@ -56,19 +70,44 @@ fn ultralytics_export_decodes_like_the_reference() {
 
     let dir = tempfile::tempdir().unwrap();
     let (inp, outp) = (dir.path().join("in.f32"), dir.path().join("out.f32"));
-    std::fs::write(&inp, input.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>()).unwrap();
+    std::fs::write(
+        &inp,
+        input
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect::<Vec<u8>>(),
+    )
+    .unwrap();
     let run = Command::new(&py)
         .arg(root().join("models/ort_reference.py"))
-        .args([cfg.model.as_os_str(), inp.as_os_str(), "1,3,320,320".as_ref(), outp.as_os_str()])
+        .args([
+            cfg.model.as_os_str(),
+            inp.as_os_str(),
+            "1,3,320,320".as_ref(),
+            outp.as_os_str(),
+        ])
         .output()
         .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     let refdec = Command::new(&py)
         .arg(root().join("models/yolov8_reference.py"))
-        .args([outp.as_os_str(), "84".as_ref(), "2100".as_ref(), thr.to_string().as_ref()])
+        .args([
+            outp.as_os_str(),
+            "84".as_ref(),
+            "2100".as_ref(),
+            thr.to_string().as_ref(),
+        ])
         .output()
         .unwrap();
-    assert!(refdec.status.success(), "{}", String::from_utf8_lossy(&refdec.stderr));
+    assert!(
+        refdec.status.success(),
+        "{}",
+        String::from_utf8_lossy(&refdec.stderr)
+    );
     let theirs: Vec<[f64; 6]> = serde_json::from_slice(&refdec.stdout).unwrap();
     assert_eq!(ours.len(), theirs.len());
     for (o, t) in ours.iter().zip(&theirs) {

@@ -109,6 +109,7 @@ pub fn environment(cfg: &DetectorCfg) -> Result<Environment, LoadError> {
         .with_name("halo")
         .build()
         .map_err(|e| unusable(e.to_string()))?;
+    tracing::info!(library = %path.display(), "onnxruntime loaded");
     *slot = Some(env.clone());
     Ok(env)
 }
