@@ -117,3 +117,71 @@ fn ultralytics_export_decodes_like_the_reference() {
         }
     }
 }
+
+#[test]
+fn dynamic_batch_runs_all_tiles_at_once_with_the_same_result() {
+    let mut cfg = yolov8_cfg();
+    let dyn_model = root().join("models/yolov8n-random-dynamic.onnx");
+    if !dyn_model.is_file() {
+        panic!("missing {}: run models/export-yolov8", dyn_model.display());
+    }
+    cfg.score_threshold = 0.05;
+    let af = halo_config::load(&root().join("config/airframes/sim-5cam.toml")).unwrap();
+    let geom = halo::detect::PanoramaGeometry::from_config(&af.panorama);
+    let src = image::open(fixtures().join("horses.jpg"))
+        .unwrap()
+        .into_rgb8();
+    let mut pano =
+        image::RgbImage::from_pixel(geom.width, geom.height, image::Rgb([120, 120, 120]));
+    image::imageops::replace(&mut pano, &src, 1500, 0);
+    let data = pano.into_raw();
+    let img = RgbImage {
+        width: geom.width,
+        height: geom.height,
+        data: &data,
+    };
+
+    let mut fixed = Detector::new(&cfg).unwrap();
+    assert_eq!(fixed.model_io().fixed_batch, Some(1));
+    let mut a = heapless::Vec::new();
+    fixed
+        .detect_panorama(&img, None, &geom, &[], &mut a)
+        .unwrap();
+
+    cfg.model = dyn_model;
+    let mut batched = Detector::new(&cfg).unwrap();
+    assert_eq!(batched.model_io().fixed_batch, None);
+    let mut b = heapless::Vec::new();
+    batched
+        .detect_panorama(&img, None, &geom, &[], &mut b)
+        .unwrap();
+    assert_eq!(
+        batched.last_input().len(),
+        batched.tile_count() * 3 * 320 * 320,
+        "one batch of all tiles"
+    );
+    // Same preprocessing: the fixed-batch buffer holds the last tile.
+    let tiles = batched.tile_count();
+    let per = 3 * 320 * 320;
+    let all = batched.last_input().to_vec();
+    assert_eq!(&all[(tiles - 1) * per..], fixed.last_input());
+    // One batched run equals tile-by-tile runs.
+    let (shape, together) = batched.run_raw(&all, tiles).unwrap();
+    assert_eq!(shape, vec![tiles as i64, 84, 2100]);
+    let mut max_diff = 0.0f32;
+    for t in 0..tiles {
+        let (_, one) = fixed.run_raw(&all[t * per..(t + 1) * per], 1).unwrap();
+        let part = &together[t * one.len()..(t + 1) * one.len()];
+        max_diff = one
+            .iter()
+            .zip(part)
+            .map(|(x, y)| (x - y).abs())
+            .fold(max_diff, f32::max);
+    }
+    eprintln!(
+        "{tiles} tiles, batched vs single max diff {max_diff:e}; detections {} / {}",
+        a.len(),
+        b.len()
+    );
+    assert!(max_diff <= 1e-4);
+}
