@@ -43,10 +43,12 @@ fn panorama_detector_timing_vs_python() {
     det.detect_panorama(&img, None, &geom, &[], &mut out)
         .unwrap(); // warm-up, builds plan
     let mut total = Timing::default();
+    let mut min_infer = Duration::MAX;
     for _ in 0..FRAMES {
         let t = det
             .detect_panorama(&img, None, &geom, &[], &mut out)
             .unwrap();
+        min_infer = min_infer.min(t.infer);
         total.pre += t.pre;
         total.infer += t.infer;
         total.post += t.post;
@@ -82,8 +84,22 @@ fn panorama_detector_timing_vs_python() {
         String::from_utf8_lossy(&res.stderr)
     );
     let pyres: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    // Per-run times of the bare ort call on the same tile, after Python's runs, so the
+    // two sets of runs see similar machine load; min and median resist that load.
+    let tile: Vec<f32> = det.last_input().to_vec();
+    let mut runs_ms: Vec<f64> = (0..FRAMES as usize * tiles)
+        .map(|_| {
+            let t0 = std::time::Instant::now();
+            det.run_raw(&tile, 1).unwrap();
+            t0.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    runs_ms.sort_by(f64::total_cmp);
     let py_tile = pyres["infer_ms"]["mean"].as_f64().unwrap();
     let rust_tile = ms(total.infer) / tiles as f64;
+    // Minimum frame: least disturbed by other load on the machine.
+    let rust_tile_min = min_infer.as_secs_f64() * 1e3 / tiles as f64;
+    let py_tile_min = pyres["infer_ms"]["min"].as_f64().unwrap();
     println!(
         "{}",
         serde_json::json!({
@@ -91,6 +107,10 @@ fn panorama_detector_timing_vs_python() {
             "rust_ms_per_frame": {"pre": ms(total.pre), "infer": ms(total.infer), "post": ms(total.post)},
             "rust_infer_ms_per_tile": rust_tile,
             "python_infer_ms_per_tile": py_tile,
+            "rust_infer_ms_per_tile_best_frame": rust_tile_min,
+            "rust_run_ms": {"min": runs_ms[0], "p50": runs_ms[runs_ms.len() / 2]},
+            "python_run_ms": {"min": py_tile_min, "p50": pyres["infer_ms"]["p50"]},
+            "python_infer_ms_best_run": py_tile_min,
             "python_onnxruntime": pyres["onnxruntime"],
             "pre_post_over_infer": (ms(total.pre) + ms(total.post)) / ms(total.infer),
             "infer_rust_over_python": rust_tile / py_tile,

@@ -130,7 +130,9 @@ pub fn open_session(cfg: &DetectorCfg) -> Result<Session, LoadError> {
             // Unavailable providers fall through to the next one (ort's default), ending at CPU.
             ExecutionProvider::TensorRt => ort::ep::TensorRT::default().build(),
             ExecutionProvider::Cuda => ort::ep::CUDA::default().build(),
-            ExecutionProvider::Cpu => ort::ep::CPU::default().build(),
+            // ort's CPU default disables the memory arena; onnxruntime's own default (and
+            // Python's) keeps it, and without it every run reallocates every tensor.
+            ExecutionProvider::Cpu => ort::ep::CPU::default().with_arena_allocator(true).build(),
         })
         .collect();
     let threads = usize::try_from(cfg.threads).unwrap_or(1);
