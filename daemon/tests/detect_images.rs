@@ -70,6 +70,7 @@ fn corrupt_image_is_bad_input() {
     std::fs::write(&bad, &bytes).unwrap();
     let err = detect_image(&af, &bad).unwrap_err();
     assert_eq!(err.kind(), ErrorKind::BadInput, "{err}");
+    assert_eq!(err.kind().exit_code(), 65);
     let missing = detect_image(&af, &dir.path().join("absent.png")).unwrap_err();
     assert_eq!(missing.kind(), ErrorKind::BadInput, "{missing}");
 }

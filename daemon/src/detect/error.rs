@@ -16,6 +16,17 @@ pub enum ErrorKind {
     Backend,
 }
 
+impl ErrorKind {
+    /// CONTRACT exit code: 78 bad config/setup, 65 bad input data, 1 backend failure.
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Self::Config => 78,
+            Self::BadInput => 65,
+            Self::Backend => 1,
+        }
+    }
+}
+
 /// Loading the runtime and the model ([`crate::detect::Detector::new`]).
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
