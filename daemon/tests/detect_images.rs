@@ -96,3 +96,15 @@ fn wide_image_is_tiled_and_boxes_map_back() {
     let off = w as f32;
     assert!(matches(&report, &car, [466.0 + off, 75.0, 690.0 + off, 170.0]).unwrap_or(0.0) >= 0.5);
 }
+
+#[test]
+fn gpu_providers_fall_back_to_cpu_on_a_cpu_build() {
+    // The pip onnxruntime build has only the CPU provider: tensorrt and cuda are skipped.
+    let mut af = airframe();
+    use halo_config::ExecutionProvider as Ep;
+    af.detector.execution_providers = vec![Ep::TensorRt, Ep::Cuda, Ep::Cpu];
+    af.detector.threads = 2;
+    let report = detect_image(&af, &fixtures().join("dog.jpg")).unwrap();
+    let dog = ["dog".to_string()];
+    assert!(matches(&report, &dog, [133.0, 220.0, 310.0, 540.0]).unwrap_or(0.0) >= 0.5);
+}

@@ -114,6 +114,25 @@ pub fn environment(cfg: &DetectorCfg) -> Result<Environment, LoadError> {
     Ok(env)
 }
 
+/// Whether the loaded library has this provider; unavailable ones are skipped with a
+/// warning (onnxruntime then falls through to the next one, ending at CPU).
+fn provider_available(ep: ExecutionProvider) -> bool {
+    use ort::ep::ExecutionProvider as _;
+    let available = match ep {
+        ExecutionProvider::TensorRt => ort::ep::TensorRT::is_available(),
+        ExecutionProvider::Cuda => ort::ep::CUDA::is_available(),
+        ExecutionProvider::Cpu => Ok(true),
+    };
+    let ok = available.unwrap_or(false);
+    if !ok {
+        tracing::warn!(
+            provider = ep.name(),
+            "execution provider not in this onnxruntime build; skipped"
+        );
+    }
+    ok
+}
+
 /// Open the configured model with the configured providers and threads.
 pub fn open_session(cfg: &DetectorCfg) -> Result<Session, LoadError> {
     let env = environment(cfg)?;
@@ -126,8 +145,8 @@ pub fn open_session(cfg: &DetectorCfg) -> Result<Session, LoadError> {
     let providers: Vec<_> = cfg
         .execution_providers
         .iter()
+        .filter(|ep| provider_available(**ep))
         .map(|ep| match ep {
-            // Unavailable providers fall through to the next one (ort's default), ending at CPU.
             ExecutionProvider::TensorRt => ort::ep::TensorRT::default().build(),
             ExecutionProvider::Cuda => ort::ep::CUDA::default().build(),
             // ort's CPU default disables the memory arena; onnxruntime's own default (and
