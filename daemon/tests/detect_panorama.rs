@@ -155,3 +155,49 @@ fn wrong_frame_size_is_rejected() {
         .unwrap_err();
     assert_eq!(err.kind(), halo::detect::ErrorKind::BadInput);
 }
+
+#[test]
+fn object_wider_than_the_overlap_on_the_seam_is_one_merged_box() {
+    // The white horse of horses.jpg (x 0..316 at 512 px height) centred on 0°: no tile
+    // holds it whole, so it is seen as fragments that must merge into one box.
+    let af = airframe();
+    let geom = PanoramaGeometry::from_config(&af.panorama);
+    let src = image::open(fixtures().join("horses.jpg"))
+        .unwrap()
+        .into_rgb8();
+    assert_eq!(src.height(), geom.height);
+    let (w, h) = (geom.width as i64, geom.height as usize);
+    let shift = -158i64;
+    let mut pano = vec![128u8; w as usize * h * 3];
+    for y in 0..h {
+        for x in 0..i64::from(src.width()) {
+            let px = src.get_pixel(x as u32, y as u32).0;
+            let dx = (x + shift).rem_euclid(w) as usize;
+            pano[(y * w as usize + dx) * 3..][..3].copy_from_slice(&px);
+        }
+    }
+    let img = RgbImage {
+        width: geom.width,
+        height: geom.height,
+        data: &pano,
+    };
+    let mut det = Detector::new(&af.detector).unwrap();
+    let mut out = heapless::Vec::new();
+    det.detect_panorama(&img, None, &geom, &[], &mut out)
+        .unwrap();
+    let horses: Vec<_> = out.iter().filter(|d| d.class_id == 17).collect();
+    eprintln!("{horses:#?}");
+    // Only the white horse straddles the seam; truth: x -158..158, i.e. 0° ± 27.8°.
+    let w = geom.width as f32;
+    let on_seam: Vec<_> = horses
+        .iter()
+        .filter(|d| d.bbox[0] < 0.0 || d.bbox[2] > w)
+        .collect();
+    assert_eq!(on_seam.len(), 1, "{horses:?}");
+    let white = on_seam[0];
+    assert!(angle_diff(white.bearing_deg, 0.0) < 4.0, "{white:?}");
+    assert!(
+        white.width_deg > 48.0 && white.width_deg < 64.0,
+        "merged box should span the horse: {white:?}"
+    );
+}

@@ -39,6 +39,33 @@ pub fn covered(a: &Candidate, b: &Candidate, period: Option<f32>) -> f32 {
     }
 }
 
+/// Grow `k` (cut on one side) by fragment `f` cut on the facing side, when `f` reaches
+/// beyond that edge (in the x shift that overlaps them most).
+fn extend_across_cut(k: &mut Candidate, f: &Candidate, period: Option<f32>) {
+    use super::decode::{CUT_LEFT, CUT_RIGHT};
+    let p = period.unwrap_or(0.0);
+    let overlap = |dx: f32| (k.x2.min(f.x2 + dx) - k.x1.max(f.x1 + dx)).max(0.0);
+    let dx = [0.0, p, -p].into_iter().fold(0.0f32, |best, dx| {
+        if overlap(dx) > overlap(best) {
+            dx
+        } else {
+            best
+        }
+    });
+    let (x1, x2) = (f.x1 + dx, f.x2 + dx);
+    if k.cut & CUT_RIGHT != 0 && f.cut & CUT_LEFT != 0 && x2 > k.x2 {
+        k.x2 = x2;
+        k.cut = (k.cut & !CUT_RIGHT) | (f.cut & CUT_RIGHT);
+    } else if k.cut & CUT_LEFT != 0 && f.cut & CUT_RIGHT != 0 && x1 < k.x1 {
+        k.x1 = x1;
+        k.cut = (k.cut & !CUT_LEFT) | (f.cut & CUT_LEFT);
+    } else {
+        return;
+    }
+    k.y1 = k.y1.min(f.y1);
+    k.y2 = k.y2.max(f.y2);
+}
+
 /// A box cut by a tile edge that lies mostly inside a kept box is a fragment of it.
 const FRAGMENT_COVERED: f32 = 0.6;
 
@@ -62,11 +89,23 @@ pub fn nms_in_place(
             break;
         }
         let cand = boxes[i];
-        let suppressed = boxes[..kept].iter().any(|k| {
-            k.class == cand.class
-                && (iou(k, &cand, period) > iou_threshold
-                    || (cand.cut != 0 && covered(&cand, k, period) > FRAGMENT_COVERED))
-        });
+        let mut suppressed = false;
+        for k in boxes[..kept].iter_mut() {
+            if k.class != cand.class {
+                continue;
+            }
+            if iou(k, &cand, period) > iou_threshold {
+                suppressed = true;
+                break;
+            }
+            if cand.cut != 0 && covered(&cand, k, period) > FRAGMENT_COVERED {
+                // A fragment from the neighbouring tile may reach past k's cut edge:
+                // extend k so a wide object keeps its full extent.
+                extend_across_cut(k, &cand, period);
+                suppressed = true;
+                break;
+            }
+        }
         if !suppressed {
             boxes[kept] = cand;
             kept += 1;
@@ -158,6 +197,24 @@ mod tests {
         assert_eq!(n, 2);
         let m = v[..n].iter().find(|c| c.x2 - c.x1 > 400.0).unwrap();
         assert_eq!((m.x1, m.x2, m.score, m.cut), (1800.0, 2348.0, 0.8, 0));
+    }
+
+    #[test]
+    fn covered_fragment_extends_the_kept_box_across_the_cut() {
+        use crate::detect::decode::{CUT_LEFT, CUT_RIGHT};
+        // Kept: cut on the right at 2150 (= 102 past the seam); fragment from the next
+        // tile, cut on its left at 0, reaching to 158 (= 2206).
+        let kept = Candidate {
+            cut: CUT_RIGHT,
+            ..b(1890.0, 2150.0, 0.6, 17)
+        };
+        let frag = Candidate {
+            cut: CUT_LEFT,
+            ..b(0.0, 158.0, 0.5, 17)
+        };
+        let mut v = vec![kept, frag];
+        assert_eq!(nms_in_place(&mut v, 0.5, Some(2048.0), 10), 1);
+        assert_eq!((v[0].x1, v[0].x2, v[0].cut), (1890.0, 2206.0, 0));
     }
 
     #[test]
