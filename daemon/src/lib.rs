@@ -6,6 +6,7 @@
 
 pub mod avoid;
 pub mod cli;
+pub mod detect;
 pub mod exit;
 pub mod health;
 pub mod logging;
