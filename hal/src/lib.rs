@@ -1,1 +1,4 @@
+pub mod camera;
 pub mod clock;
+pub mod frames;
+pub mod recording;

@@ -1,0 +1,320 @@
+//! Frame transport over iceoryx2 shared memory: one publish-subscribe
+//! service per camera, a [`FrameHeader`] user header plus the pixels as a
+//! `[u8]` slice. A camera writes straight into a loaned sample, so a frame is
+//! never copied between capture and the stitcher.
+//!
+//! Subscriber queues are bounded and newest-wins (iceoryx2 "safe overflow":
+//! the publisher replaces the oldest queued sample); the drops show up as
+//! gaps in the sequence numbers and are counted by the subscriber.
+
+pub mod assembler;
+pub mod header;
+
+pub use assembler::{AssemblerStats, FrameSetAssembler, Member, Set, MAX_CAMERAS};
+pub use header::FrameHeader;
+
+use crate::camera::{Camera, CameraError};
+use iceoryx2::prelude::*;
+use std::path::PathBuf;
+
+/// The iceoryx2 service flavour: inter-process, ports usable from any thread.
+pub type Ipc = ipc_threadsafe::Service;
+
+/// Where and how the frame services live.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FramesConfig {
+    /// iceoryx2 root path (its default is /tmp/iceoryx2). Every process of one
+    /// daemon must use the same one; set it when systemd's PrivateTmp gives
+    /// each unit its own /tmp.
+    pub root_path: Option<PathBuf>,
+    /// iceoryx2 file prefix; separate prefixes keep daemons (and tests) apart.
+    pub prefix: Option<String>,
+    /// Service names are `<service_prefix>/camera/<id>/frames`.
+    pub service_prefix: String,
+    /// Frames a subscriber queues before the oldest is replaced.
+    pub queue: usize,
+    pub max_subscribers: usize,
+}
+
+impl Default for FramesConfig {
+    fn default() -> Self {
+        Self {
+            root_path: None,
+            prefix: None,
+            service_prefix: "halo".into(),
+            queue: 2,
+            max_subscribers: 8,
+        }
+    }
+}
+
+/// Errors of the frame transport; iceoryx2's errors are kept as text since
+/// their types differ per call.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum FramesError {
+    #[error("frames config: {0}")]
+    Config(String),
+    #[error("iceoryx2 {op}: {reason}")]
+    Ipc { op: &'static str, reason: String },
+    #[error("frame of {len} bytes exceeds the {max}-byte samples of camera {camera}")]
+    TooLarge { camera: u32, len: usize, max: usize },
+    #[error(transparent)]
+    Camera(#[from] CameraError),
+}
+
+fn ipc(op: &'static str) -> impl Fn(&dyn std::fmt::Debug) -> FramesError {
+    move |e| FramesError::Ipc {
+        op,
+        reason: format!("{e:?}"),
+    }
+}
+
+impl FramesConfig {
+    /// The iceoryx2 config these settings describe.
+    pub fn iceoryx(&self) -> Result<Config, FramesError> {
+        let mut c = Config::default();
+        if let Some(root) = &self.root_path {
+            let s = root.to_str().ok_or_else(|| {
+                FramesError::Config(format!("root path {} is not UTF-8", root.display()))
+            })?;
+            let p = Path::new(s.as_bytes())
+                .map_err(|e| FramesError::Config(format!("root path {s}: {e:?}")))?;
+            c.global.set_root_path(&p);
+        }
+        if let Some(prefix) = &self.prefix {
+            c.global.prefix = FileName::new(prefix.as_bytes())
+                .map_err(|e| FramesError::Config(format!("prefix {prefix}: {e:?}")))?;
+        }
+        Ok(c)
+    }
+
+    fn service_name(&self, camera: u32) -> Result<ServiceName, FramesError> {
+        let name = format!("{}/camera/{camera}/frames", self.service_prefix);
+        ServiceName::new(&name).map_err(|e| ipc("service name")(&e))
+    }
+}
+
+/// One iceoryx2 node; makes publishers and subscribers.
+#[derive(Debug)]
+pub struct FrameBus {
+    node: Node<Ipc>,
+    cfg: FramesConfig,
+}
+
+impl FrameBus {
+    pub fn new(cfg: &FramesConfig) -> Result<Self, FramesError> {
+        let config = cfg.iceoryx()?;
+        let node = NodeBuilder::new()
+            .config(&config)
+            // The daemon handles signals itself.
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| ipc("create node")(&e))?;
+        Ok(Self {
+            node,
+            cfg: cfg.clone(),
+        })
+    }
+
+    fn service(
+        &self,
+        camera: u32,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [u8], FrameHeader>,
+        FramesError,
+    > {
+        self.node
+            .service_builder(&self.cfg.service_name(camera)?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<FrameHeader>()
+            .enable_safe_overflow(true)
+            .history_size(0)
+            .subscriber_max_buffer_size(self.cfg.queue.max(1))
+            .subscriber_max_borrowed_samples(self.cfg.queue.max(1) + 2)
+            .max_publishers(1)
+            .max_subscribers(self.cfg.max_subscribers)
+            .open_or_create()
+            .map_err(|e| ipc("open or create service")(&e))
+    }
+
+    /// The publisher of camera `camera`, with samples of `max_frame_len` bytes.
+    pub fn publisher(
+        &self,
+        camera: u32,
+        max_frame_len: usize,
+    ) -> Result<FramePublisher, FramesError> {
+        let publisher = self
+            .service(camera)?
+            .publisher_builder()
+            .initial_max_slice_len(max_frame_len)
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| ipc("create publisher")(&e))?;
+        Ok(FramePublisher {
+            publisher,
+            camera,
+            max_len: max_frame_len,
+            sent: 0,
+        })
+    }
+
+    pub fn subscriber(&self, camera: u32) -> Result<FrameSubscriber, FramesError> {
+        let subscriber = self
+            .service(camera)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| ipc("create subscriber")(&e))?;
+        Ok(FrameSubscriber {
+            subscriber,
+            last_seq: None,
+            stats: SubscriberStats::default(),
+        })
+    }
+
+    /// Frees what dead processes of this bus left behind; call now and then.
+    pub fn cleanup_dead(&self) {
+        let _ = self.node.try_cleanup_dead_nodes();
+    }
+}
+
+type Loaned = iceoryx2::sample_mut::SampleMut<Ipc, [u8], FrameHeader>;
+
+/// A sample loaned from shared memory; write the frame, then [`FrameLoan::send`].
+#[derive(Debug)]
+pub struct FrameLoan {
+    sample: Loaned,
+}
+
+impl FrameLoan {
+    pub fn pixels_mut(&mut self) -> &mut [u8] {
+        self.sample.payload_mut()
+    }
+    pub fn header_mut(&mut self) -> &mut FrameHeader {
+        self.sample.user_header_mut()
+    }
+    /// Publishes; returns how many subscribers got it.
+    pub fn send(self) -> Result<usize, FramesError> {
+        self.sample.send().map_err(|e| ipc("send")(&e))
+    }
+}
+
+/// Publishes one camera's frames.
+#[derive(Debug)]
+pub struct FramePublisher {
+    publisher: iceoryx2::port::publisher::Publisher<Ipc, [u8], FrameHeader>,
+    camera: u32,
+    max_len: usize,
+    sent: u64,
+}
+
+impl FramePublisher {
+    /// Loans a sample of `len` bytes (zeroed by iceoryx2, never copied after).
+    pub fn loan(&mut self, len: usize) -> Result<FrameLoan, FramesError> {
+        if len > self.max_len {
+            return Err(FramesError::TooLarge {
+                camera: self.camera,
+                len,
+                max: self.max_len,
+            });
+        }
+        let sample = self
+            .publisher
+            .loan_slice(len)
+            .map_err(|e| ipc("loan")(&e))?;
+        Ok(FrameLoan { sample })
+    }
+
+    /// Captures the camera's next frame straight into a loaned sample and
+    /// publishes it: the zero-copy path from camera to subscribers.
+    pub fn publish_from(&mut self, camera: &mut dyn Camera) -> Result<FrameHeader, FramesError> {
+        let f = camera.format();
+        let mut loan = self.loan(f.frame_len())?;
+        let meta = camera.next_frame(loan.pixels_mut())?;
+        let h = FrameHeader {
+            camera_id: self.camera,
+            pixel_format: FrameHeader::code(f.pixel_format),
+            sequence: meta.sequence,
+            timestamp_ns: meta.timestamp_ns,
+            width: f.width,
+            height: f.height,
+            stride: f.stride,
+            len: u32::try_from(meta.len).unwrap_or(u32::MAX),
+        };
+        *loan.header_mut() = h;
+        loan.send()?;
+        self.sent += 1;
+        Ok(h)
+    }
+
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+}
+
+/// A received frame; holds its shared-memory sample until dropped.
+#[derive(Debug)]
+pub struct Frame {
+    sample: iceoryx2::sample::Sample<Ipc, [u8], FrameHeader>,
+}
+
+impl Frame {
+    pub fn header(&self) -> &FrameHeader {
+        self.sample.user_header()
+    }
+    /// The frame's bytes, in shared memory.
+    pub fn pixels(&self) -> &[u8] {
+        let p = self.sample.payload();
+        let n = (self.header().len as usize).min(p.len());
+        &p[..n]
+    }
+}
+
+/// Counters of a subscriber.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SubscriberStats {
+    pub received: u64,
+    /// Frames lost before reaching us (sequence gaps: queue overflow, or
+    /// frames the camera itself lost).
+    pub dropped: u64,
+}
+
+/// Receives one camera's frames.
+#[derive(Debug)]
+pub struct FrameSubscriber {
+    subscriber: iceoryx2::port::subscriber::Subscriber<Ipc, [u8], FrameHeader>,
+    last_seq: Option<u64>,
+    stats: SubscriberStats,
+}
+
+impl FrameSubscriber {
+    /// The oldest queued frame, if any.
+    pub fn receive(&mut self) -> Result<Option<Frame>, FramesError> {
+        let Some(sample) = self.subscriber.receive().map_err(|e| ipc("receive")(&e))? else {
+            return Ok(None);
+        };
+        let seq = sample.user_header().sequence;
+        if let Some(prev) = self.last_seq {
+            self.stats.dropped += seq.saturating_sub(prev).saturating_sub(1);
+        }
+        self.last_seq = Some(seq);
+        self.stats.received += 1;
+        Ok(Some(Frame { sample }))
+    }
+
+    /// The newest queued frame; older ones are released and counted as dropped.
+    pub fn receive_newest(&mut self) -> Result<Option<Frame>, FramesError> {
+        let mut newest = None;
+        while let Some(f) = self.receive()? {
+            if newest.replace(f).is_some() {
+                self.stats.dropped += 1;
+            }
+        }
+        Ok(newest)
+    }
+
+    pub fn stats(&self) -> SubscriberStats {
+        self.stats
+    }
+}

@@ -1,0 +1,239 @@
+//! Recording from the running pipeline without ever blocking it: the caller
+//! copies into a preallocated buffer and hands it to a writer thread; when
+//! the writer falls behind (slow disk, JPEG encoding) there is no free buffer
+//! and the message is dropped and counted.
+
+use super::writer::{RecordingWriter, WriteError, WriterOptions};
+use super::{JsonTopic, RecordingInfo};
+use crate::camera::PixelFormat;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, Sender, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+/// Counters of a recorder, readable while it runs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RecorderStats {
+    pub written: u64,
+    /// Messages dropped because the writer was behind.
+    pub dropped: u64,
+    /// Messages the writer failed to write.
+    pub failed: u64,
+}
+
+#[derive(Debug, Default)]
+struct Counters {
+    written: AtomicU64,
+    dropped: AtomicU64,
+    failed: AtomicU64,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Kind {
+    Camera {
+        index: usize,
+        format: PixelFormat,
+        width: u32,
+        height: u32,
+        stride: u32,
+    },
+    Json(JsonTopic),
+}
+
+#[derive(Debug)]
+struct Job {
+    kind: Kind,
+    sequence: u32,
+    timestamp_ns: u64,
+    buf: Vec<u8>,
+}
+
+/// Handle the pipeline records through.
+#[derive(Debug)]
+pub struct Recorder {
+    jobs: Option<SyncSender<Job>>,
+    free: Receiver<Vec<u8>>,
+    counters: Arc<Counters>,
+    thread: Option<JoinHandle<Result<Vec<PathBuf>, WriteError>>>,
+}
+
+impl Recorder {
+    /// Creates the first file now (so a bad path fails here), then writes on
+    /// a thread. `queue` buffers of `max_frame_bytes` each are preallocated.
+    pub fn start(
+        path: &Path,
+        info: RecordingInfo,
+        opts: WriterOptions,
+        queue: usize,
+        max_frame_bytes: usize,
+    ) -> Result<Self, WriteError> {
+        let mut writer = RecordingWriter::create(path, info, opts)?;
+        let queue = queue.max(1);
+        // As many buffers as queue slots: a free buffer always finds a slot,
+        // so sending never blocks.
+        let (jobs_tx, jobs_rx) = mpsc::sync_channel::<Job>(queue);
+        let (free_tx, free_rx) = mpsc::channel::<Vec<u8>>();
+        for _ in 0..queue {
+            let _ = free_tx.send(Vec::with_capacity(max_frame_bytes));
+        }
+        let counters = Arc::new(Counters::default());
+        let c = counters.clone();
+        let thread = std::thread::Builder::new()
+            .name("halo-recorder".into())
+            .spawn(move || write_loop(&mut writer, &jobs_rx, &free_tx, &c).and(writer.finish()))
+            .map_err(|source| WriteError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        Ok(Self {
+            jobs: Some(jobs_tx),
+            free: free_rx,
+            counters,
+            thread: Some(thread),
+        })
+    }
+
+    fn submit(
+        &mut self,
+        kind: Kind,
+        sequence: u32,
+        ts: u64,
+        fill: impl FnOnce(&mut Vec<u8>),
+    ) -> bool {
+        let (Some(jobs), Ok(mut buf)) = (self.jobs.as_ref(), self.free.try_recv()) else {
+            self.counters.dropped.fetch_add(1, Ordering::Relaxed);
+            return false;
+        };
+        buf.clear();
+        fill(&mut buf);
+        let job = Job {
+            kind,
+            sequence,
+            timestamp_ns: ts,
+            buf,
+        };
+        match jobs.try_send(job) {
+            Ok(()) => true,
+            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                self.counters.dropped.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    /// Queues one raw camera frame (JPEG-encoded on the writer thread).
+    /// Returns false when it was dropped. Never blocks.
+    #[allow(clippy::too_many_arguments)]
+    pub fn try_frame(
+        &mut self,
+        camera: usize,
+        sequence: u32,
+        timestamp_ns: u64,
+        format: PixelFormat,
+        width: u32,
+        height: u32,
+        stride: u32,
+        pixels: &[u8],
+    ) -> bool {
+        let kind = Kind::Camera {
+            index: camera,
+            format,
+            width,
+            height,
+            stride,
+        };
+        self.submit(kind, sequence, timestamp_ns, |b| {
+            b.extend_from_slice(pixels)
+        })
+    }
+
+    /// Queues one JSON message (serialised here, into a pooled buffer).
+    pub fn try_json<T: serde::Serialize + ?Sized>(
+        &mut self,
+        topic: JsonTopic,
+        sequence: u32,
+        timestamp_ns: u64,
+        value: &T,
+    ) -> bool {
+        let mut ok = true;
+        let queued = self.submit(Kind::Json(topic), sequence, timestamp_ns, |b| {
+            ok = serde_json::to_writer(&mut *b, value).is_ok();
+        });
+        if !ok {
+            self.counters.failed.fetch_add(1, Ordering::Relaxed);
+        }
+        queued
+    }
+
+    pub fn stats(&self) -> RecorderStats {
+        RecorderStats {
+            written: self.counters.written.load(Ordering::Relaxed),
+            dropped: self.counters.dropped.load(Ordering::Relaxed),
+            failed: self.counters.failed.load(Ordering::Relaxed),
+        }
+    }
+
+    /// Writes what is queued, closes the files and returns them with the final counts.
+    pub fn finish(mut self) -> Result<(Vec<PathBuf>, RecorderStats), WriteError> {
+        self.jobs = None;
+        let paths = match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(r)) => r?,
+            Some(Err(_)) | None => {
+                return Err(WriteError::Io {
+                    path: PathBuf::new(),
+                    source: std::io::Error::other("recorder thread died"),
+                })
+            }
+        };
+        Ok((paths, self.stats()))
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.jobs = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn write_loop(
+    w: &mut RecordingWriter,
+    jobs: &Receiver<Job>,
+    free: &Sender<Vec<u8>>,
+    c: &Counters,
+) -> Result<(), WriteError> {
+    let mut first_err = None;
+    while let Ok(job) = jobs.recv() {
+        let r = match job.kind {
+            Kind::Camera {
+                index,
+                format,
+                width,
+                height,
+                stride,
+            } => w.write_raw(
+                index,
+                job.sequence,
+                job.timestamp_ns,
+                format,
+                width,
+                height,
+                stride,
+                &job.buf,
+            ),
+            Kind::Json(t) => w.write_json(t, job.sequence, job.timestamp_ns, &job.buf),
+        };
+        match r {
+            Ok(()) => c.written.fetch_add(1, Ordering::Relaxed),
+            Err(e) => {
+                first_err.get_or_insert(e);
+                c.failed.fetch_add(1, Ordering::Relaxed)
+            }
+        };
+        let _ = free.send(job.buf);
+    }
+    first_err.map_or(Ok(()), Err)
+}

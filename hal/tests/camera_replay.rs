@@ -1,0 +1,138 @@
+//! Replay camera behaviour beyond the conformance suite.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use halo_hal::camera::replay::ReplayOptions;
+use halo_hal::camera::{Camera, ErrorKind, Pacing, ReplayCamera};
+use halo_hal::clock::{Clock, MockClock, MonotonicClock};
+use halo_hal::recording::synth::{marker, write_pattern};
+use halo_hal::recording::ReadMode;
+use std::sync::Arc;
+use std::time::Instant;
+
+fn max(clock: &MockClock) -> ReplayOptions {
+    ReplayOptions {
+        pacing: Pacing::Max {
+            clock: clock.clone(),
+        },
+        ..ReplayOptions::default()
+    }
+}
+
+#[test]
+fn frames_are_the_recorded_ones_and_time_is_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("r.mcap");
+    write_pattern(&rec, 2, 6, (96, 64), 20.0, 7_000_000_000).unwrap();
+    let run = || {
+        let clock = MockClock::new(1_000);
+        let mut cam = ReplayCamera::open(&rec, 1, max(&clock)).unwrap();
+        let f = cam.format();
+        assert_eq!((f.width, f.height, f.fps), (96, 64, 20.0));
+        let mut buf = vec![0u8; f.frame_len()];
+        let mut out = Vec::new();
+        for i in 0..6u32 {
+            let m = cam.next_frame(&mut buf).unwrap();
+            assert_eq!(m.sequence, u64::from(i));
+            // Recorded gaps of 50 ms, starting at the clock's time at open.
+            assert_eq!(m.timestamp_ns, 1_000 + u64::from(i) * 50_000_000);
+            assert_eq!(
+                clock.now_ns(),
+                m.timestamp_ns,
+                "mock clock follows the frames"
+            );
+            let want = marker(1, i);
+            let px = &buf[(10 * 96 + 10) * 3..][..3];
+            for (a, b) in px.iter().zip(want) {
+                assert!(
+                    (i32::from(*a) - i32::from(b)).abs() <= 6,
+                    "frame {i}: {px:?} vs {want:?}"
+                );
+            }
+            out.push((m, buf.clone()));
+        }
+        assert_eq!(
+            cam.next_frame(&mut buf).unwrap_err().kind(),
+            ErrorKind::Ended
+        );
+        out
+    };
+    assert!(run() == run(), "two replays differ");
+}
+
+#[test]
+fn real_time_pacing_waits_between_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("r.mcap");
+    write_pattern(&rec, 1, 5, (32, 32), 50.0, 0).unwrap();
+    let opts = ReplayOptions {
+        pacing: Pacing::RealTime {
+            speed: 1.0,
+            clock: Arc::new(MonotonicClock),
+        },
+        ..ReplayOptions::default()
+    };
+    let mut cam = ReplayCamera::open(&rec, 0, opts).unwrap();
+    let mut buf = vec![0u8; cam.format().frame_len()];
+    let start = Instant::now();
+    let first = cam.next_frame(&mut buf).unwrap();
+    let mut last = first;
+    for _ in 0..4 {
+        last = cam.next_frame(&mut buf).unwrap();
+    }
+    // Four 20 ms gaps.
+    assert!(start.elapsed().as_millis() >= 75, "{:?}", start.elapsed());
+    let dt = last.timestamp_ns - first.timestamp_ns;
+    assert_eq!(dt, 80_000_000);
+    assert!(MonotonicClock.now_ns() + 5_000_000 >= last.timestamp_ns);
+}
+
+#[test]
+fn missing_camera_and_wrong_size_are_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("r.mcap");
+    write_pattern(&rec, 2, 2, (32, 32), 10.0, 0).unwrap();
+    let clock = MockClock::new(0);
+    let e = ReplayCamera::open(&rec, 2, max(&clock)).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Disconnected, "{e}");
+    let opts = ReplayOptions {
+        expect_size: Some((64, 32)),
+        ..max(&clock)
+    };
+    let e = ReplayCamera::open(&rec, 0, opts).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::FormatRejected, "{e}");
+}
+
+#[test]
+fn truncated_recording_strict_fails_salvage_plays_up_to_the_damage() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("r.mcap");
+    write_pattern(&rec, 1, 10, (64, 48), 10.0, 0).unwrap();
+    let bytes = std::fs::read(&rec).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let clock = MockClock::new(0);
+
+    let e = ReplayCamera::open(&cut, 0, max(&clock)).unwrap_err();
+    let halo_hal::camera::CameraError::Recording { source, .. } = &e else {
+        panic!("{e}");
+    };
+    let offset = source.offset().unwrap();
+    assert!(offset > 0 && offset < bytes.len() as u64 * 2 / 3, "{e}");
+
+    let opts = ReplayOptions {
+        mode: ReadMode::Salvage,
+        ..max(&clock)
+    };
+    let mut cam = ReplayCamera::open(&cut, 0, opts).unwrap();
+    let mut buf = vec![0u8; cam.format().frame_len()];
+    let mut n = 0;
+    let err = loop {
+        match cam.next_frame(&mut buf) {
+            Ok(_) => n += 1,
+            Err(e) => break e,
+        }
+    };
+    assert_eq!(err.kind(), ErrorKind::Ended);
+    assert!((4..10).contains(&n), "{n} frames salvaged");
+    assert_eq!(cam.damage().and_then(|d| d.offset()), Some(offset));
+}

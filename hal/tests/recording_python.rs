@@ -1,0 +1,139 @@
+//! Our recordings read by the Python `mcap` package, and Python-written MCAP
+//! read by us. Python: `$HALO_PYTHON`, else `<workspace>/.venv/bin/python`
+//! with `tests/recording-tools/requirements.txt` installed.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use halo_hal::camera::replay::ReplayOptions;
+use halo_hal::camera::{Camera, Pacing, ReplayCamera};
+use halo_hal::clock::MockClock;
+use halo_hal::recording::proto::compressed_image_descriptor_set;
+use halo_hal::recording::synth::write_pattern;
+use halo_hal::recording::{FrameSetReader, ReadError, ReadMode};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn python() -> PathBuf {
+    let p = std::env::var_os("HALO_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace().join(".venv/bin/python"));
+    assert!(
+        p.exists(),
+        "Python not found at {}. Set HALO_PYTHON, or run: python3 -m venv .venv && \
+         .venv/bin/pip install -r tests/recording-tools/requirements.txt",
+        p.display()
+    );
+    p
+}
+
+fn script(args: &[&std::ffi::OsStr]) -> String {
+    let out = Command::new(python())
+        .arg(workspace().join("tests/recording-tools/mcap_check.py"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "mcap_check.py failed (missing packages? pip install -r tests/recording-tools/requirements.txt):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn python_reads_our_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("r.mcap");
+    write_pattern(&rec, 2, 5, (64, 48), 10.0, 3_000_000_000).unwrap();
+    let out = script(&["read".as_ref(), rec.as_os_str()]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["topics"]["/camera/0/image"], 5);
+    assert_eq!(v["topics"]["/camera/1/image"], 5);
+    assert_eq!(v["topics"]["/ground_truth"], 5);
+    assert_eq!(
+        v["schemas"]["/camera/0/image"],
+        serde_json::json!(["foxglove.CompressedImage", "protobuf", "protobuf"])
+    );
+    assert_eq!(v["schemas"]["/ground_truth"][1], "jsonschema");
+    assert!(v["metadata"]["airframe"]
+        .as_array()
+        .unwrap()
+        .contains(&"vehicle".into()));
+    let imgs = v["images"].as_array().unwrap();
+    assert_eq!(imgs.len(), 10);
+    for img in imgs {
+        assert_eq!(img["format"], "jpeg");
+        assert_eq!(img["jpeg_soi"], "ffd8");
+        assert_eq!(img["stamp_ns"], img["log_time"]);
+    }
+    assert_eq!(imgs[2]["frame_id"], "cam0");
+    assert_eq!(imgs[2]["sequence"], 1);
+    assert_eq!(imgs[2]["log_time"], 3_100_000_000u64);
+}
+
+fn python_writes(dir: &Path, compression: &str) -> PathBuf {
+    let mut jpeg = Vec::new();
+    let rgb = vec![90u8; 64 * 48 * 3];
+    jpeg_encoder::Encoder::new(&mut jpeg, 90)
+        .encode(&rgb, 64, 48, jpeg_encoder::ColorType::Rgb)
+        .unwrap();
+    let jpeg_path = dir.join("f.jpg");
+    std::fs::write(&jpeg_path, &jpeg).unwrap();
+    let desc = dir.join("desc.bin");
+    std::fs::write(&desc, compressed_image_descriptor_set()).unwrap();
+    let out = dir.join(format!("py-{compression}.mcap"));
+    script(&[
+        "write".as_ref(),
+        out.as_os_str(),
+        jpeg_path.as_os_str(),
+        desc.as_os_str(),
+        "4".as_ref(),
+        compression.as_ref(),
+    ]);
+    out
+}
+
+#[test]
+fn we_read_python_written_mcap() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = python_writes(dir.path(), "none");
+    let mut sets = FrameSetReader::open(&rec, ReadMode::Strict).unwrap();
+    let mut n = 0;
+    while let Some(s) = sets.next_set().unwrap() {
+        assert_eq!(s.index, n);
+        assert_eq!(
+            s.frames[0].timestamp_ns,
+            1_000_000_000 + u64::from(n) * 100_000_000
+        );
+        n += 1;
+    }
+    assert_eq!(n, 4);
+    let opts = ReplayOptions {
+        pacing: Pacing::Max {
+            clock: MockClock::new(0),
+        },
+        ..ReplayOptions::default()
+    };
+    let mut cam = ReplayCamera::open(&rec, 0, opts).unwrap();
+    let mut buf = vec![0u8; cam.format().frame_len()];
+    for _ in 0..4 {
+        cam.next_frame(&mut buf).unwrap();
+        assert!(buf.iter().all(|&p| (i32::from(p) - 90).abs() <= 3));
+    }
+}
+
+#[test]
+fn compressed_chunks_are_reported_not_misread() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = python_writes(dir.path(), "zstd");
+    let mut sets = FrameSetReader::open(&rec, ReadMode::Strict).unwrap();
+    let e = sets.next_set().unwrap_err();
+    assert!(matches!(e, ReadError::Unsupported { .. }), "{e}");
+    assert!(e.offset().is_some());
+}

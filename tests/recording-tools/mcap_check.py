@@ -1,0 +1,85 @@
+"""Cross-checks halo recordings with the Python `mcap` package.
+
+  read FILE          print a JSON summary of a halo recording (decoding the
+                     camera images through the protobuf schema stored in it)
+  write OUT JPEG DESC N [zstd]
+                     write an MCAP the way a third-party tool would: chunked,
+                     N frames of camera 0 carrying the bytes of JPEG, using the
+                     FileDescriptorSet in DESC as the schema
+"""
+import json
+import sys
+
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+
+def read(path):
+    from mcap.decoder import DecoderFactory as Base
+    from mcap_protobuf.decoder import DecoderFactory
+
+    class JsonDecoderFactory(Base):
+        def decoder_for(self, message_encoding, schema):
+            return json.loads if message_encoding == "json" else None
+
+    out = {"topics": {}, "schemas": {}, "metadata": {}, "images": []}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory(), JsonDecoderFactory()])
+        for m in reader.iter_metadata():
+            out["metadata"][m.name] = sorted(m.metadata.keys())
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            out["topics"][channel.topic] = out["topics"].get(channel.topic, 0) + 1
+            out["schemas"][channel.topic] = [schema.name, schema.encoding, channel.message_encoding]
+            if schema.name == "foxglove.CompressedImage":
+                out["images"].append({
+                    "topic": channel.topic,
+                    "sequence": message.sequence,
+                    "log_time": message.log_time,
+                    "stamp_ns": decoded.timestamp.seconds * 10**9 + decoded.timestamp.nanos,
+                    "frame_id": decoded.frame_id,
+                    "format": decoded.format,
+                    "jpeg_soi": decoded.data[:2].hex(),
+                    "len": len(decoded.data),
+                })
+            elif channel.message_encoding == "json":
+                assert isinstance(decoded, dict), decoded
+    print(json.dumps(out))
+
+
+def write(out, jpeg_path, desc_path, n, compression):
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    desc_bytes = open(desc_path, "rb").read()
+    fds = descriptor_pb2.FileDescriptorSet.FromString(desc_bytes)
+    pool = descriptor_pool.DescriptorPool()
+    for fd in fds.file:
+        pool.Add(fd)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.CompressedImage"))
+    jpeg = open(jpeg_path, "rb").read()
+    comp = CompressionType.ZSTD if compression == "zstd" else CompressionType.NONE
+    with open(out, "wb") as f:
+        w = Writer(f, compression=comp)
+        w.start(profile="", library="python-check")
+        sid = w.register_schema("foxglove.CompressedImage", "protobuf", desc_bytes)
+        cid = w.register_channel("/camera/0/image", "protobuf", sid,
+                                 metadata={"width": "64", "height": "48", "fps": "10"})
+        for i in range(n):
+            t = 1_000_000_000 + i * 100_000_000
+            msg = cls()
+            msg.timestamp.seconds = t // 10**9
+            msg.timestamp.nanos = t % 10**9
+            msg.frame_id = "cam0"
+            msg.format = "jpeg"
+            msg.data = jpeg
+            w.add_message(cid, log_time=t, publish_time=t, data=msg.SerializeToString(), sequence=i)
+        w.finish()
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "read":
+        read(sys.argv[2])
+    elif sys.argv[1] == "write":
+        write(sys.argv[2], sys.argv[3], sys.argv[4], int(sys.argv[5]),
+              sys.argv[6] if len(sys.argv) > 6 else "none")
+    else:
+        sys.exit(__doc__)
