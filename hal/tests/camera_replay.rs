@@ -136,3 +136,42 @@ fn truncated_recording_strict_fails_salvage_plays_up_to_the_damage() {
     assert!((4..10).contains(&n), "{n} frames salvaged");
     assert_eq!(cam.damage().and_then(|d| d.offset()), Some(offset));
 }
+
+#[test]
+fn an_airframe_opens_camera_i_of_the_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("r.mcap");
+    write_pattern(&rec, 2, 3, (64, 48), 30.0, 0).unwrap();
+    let defaults =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/airframes/defaults.toml");
+    let mut text = format!(
+        "include = [{:?}]\n[vehicle]\nname = \"r\"\nradius-m = 0.3\n\
+         [link]\naddress = \"udpout:127.0.0.1:14540\"\n",
+        defaults.display().to_string()
+    );
+    for (name, yaw) in [("a", 0.0), ("b", 180.0)] {
+        text += &format!(
+            "[[camera]]\nname = \"{name}\"\nsource = \"replay:r.mcap\"\nwidth = 64\n\
+             height = 48\nfps = 30\n[camera.intrinsics]\nfx = 50.0\nfy = 50.0\n\
+             cx = 32.0\ncy = 24.0\n[camera.extrinsics]\nyaw-deg = {yaw:.1}\npitch-deg = 0.0\n\
+             roll-deg = 0.0\n"
+        );
+    }
+    let af_path = dir.path().join("af.toml");
+    std::fs::write(&af_path, text).unwrap();
+    let af = halo_config::load(&af_path).unwrap();
+    let clock = MockClock::new(0);
+    let mut cams =
+        halo_hal::camera::replay::open_airframe(&af, None, Pacing::Max { clock }, ReadMode::Strict)
+            .unwrap();
+    assert_eq!(cams.len(), 2);
+    for (i, cam) in cams.iter_mut().enumerate() {
+        let mut buf = vec![0u8; cam.format().frame_len()];
+        cam.next_frame(&mut buf).unwrap();
+        let px = &buf[(10 * 64 + 10) * 3..][..3];
+        assert!(
+            (i32::from(px[0]) - i32::from(marker(i, 0)[0])).abs() <= 6,
+            "camera {i}: {px:?}"
+        );
+    }
+}

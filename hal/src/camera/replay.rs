@@ -241,3 +241,39 @@ impl Camera for ReplayCamera {
         self.stats
     }
 }
+
+/// Opens camera i of the airframe as camera i of a recording: `recording`
+/// when given (`--replay`), else each camera's own `replay:` source. Frames
+/// are RGB24 (GREY where the airframe asks for grey) at the airframe's size.
+pub fn open_airframe(
+    airframe: &halo_config::Airframe,
+    recording: Option<&Path>,
+    pacing: Pacing,
+    mode: ReadMode,
+) -> Result<Vec<ReplayCamera>, CameraError> {
+    let mut cams = Vec::with_capacity(airframe.cameras.len());
+    for (i, c) in airframe.cameras.iter().enumerate() {
+        let path = match (recording, &c.source) {
+            (Some(p), _) => p,
+            (None, halo_config::CameraSource::Replay(p)) => p.as_path(),
+            (None, halo_config::CameraSource::V4l2(dev)) => {
+                return Err(CameraError::FormatRejected {
+                    camera: c.name.clone(),
+                    reason: format!("source is {}, and no recording was given", dev.display()),
+                })
+            }
+        };
+        let opts = ReplayOptions {
+            pacing: pacing.clone(),
+            mode,
+            pixel_format: if c.pixel_format == PixelFormat::Grey {
+                PixelFormat::Grey
+            } else {
+                PixelFormat::Rgb24
+            },
+            expect_size: Some((c.width, c.height)),
+        };
+        cams.push(ReplayCamera::open(path, i, opts)?);
+    }
+    Ok(cams)
+}

@@ -94,6 +94,49 @@ impl Recorder {
         })
     }
 
+    /// A recorder for `airframe`'s cameras with its `[recording]` settings
+    /// (rotation size, JPEG quality, queue length).
+    pub fn for_airframe(airframe: &halo_config::Airframe, path: &Path) -> Result<Self, WriteError> {
+        let r = &airframe.recording;
+        let max_frame = airframe
+            .cameras
+            .iter()
+            .map(|c| c.width as usize * c.height as usize * 3)
+            .max()
+            .unwrap_or(0);
+        let opts = WriterOptions {
+            max_file_bytes: Some(u64::from(r.max_file_mb) << 20),
+            jpeg_quality: r.jpeg_quality,
+        };
+        Self::start(
+            path,
+            RecordingInfo::from_airframe(airframe),
+            opts,
+            r.queue_frames as usize,
+            max_frame,
+        )
+    }
+
+    /// Queues a frame as the transport carries it (see [`Self::try_frame`]),
+    /// its sequence taken as the frame-set number; when recording assembled
+    /// sets, call [`Self::try_frame`] with the set's number instead.
+    pub fn try_frame_header(&mut self, h: &crate::frames::FrameHeader, pixels: &[u8]) -> bool {
+        let Some(format) = h.format() else {
+            self.counters.failed.fetch_add(1, Ordering::Relaxed);
+            return false;
+        };
+        self.try_frame(
+            h.camera_id as usize,
+            u32::try_from(h.sequence).unwrap_or(u32::MAX),
+            h.timestamp_ns,
+            format,
+            h.width,
+            h.height,
+            h.stride,
+            pixels,
+        )
+    }
+
     fn submit(
         &mut self,
         kind: Kind,

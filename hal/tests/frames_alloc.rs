@@ -1,0 +1,136 @@
+//! Heap allocations per frame on the replay → iceoryx2 → subscriber path
+//! (a counting global allocator watches the whole test process).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use halo_hal::camera::mjpeg::decode_into;
+use halo_hal::camera::replay::ReplayOptions;
+use halo_hal::camera::{Camera, PixelFormat};
+use halo_hal::camera::{Pacing, ReplayCamera};
+use halo_hal::clock::MockClock;
+use halo_hal::frames::{FrameBus, FramesConfig};
+use halo_hal::recording::synth::{pattern, write_pattern};
+use halo_hal::recording::{ReadMode, RecordingReader};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards to the system allocator, only counting calls.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocs() -> u64 {
+    ALLOCS.load(Ordering::Relaxed)
+}
+
+/// Allocations per frame of each part of the replay → iceoryx2 path, in
+/// steady state. Known, and asserted so they cannot grow unnoticed:
+/// zune-jpeg allocates inside every decode, and iceoryx2 0.10 allocates one
+/// shared-state `Arc` per loaned sample. Reading the recording, sending and
+/// receiving allocate nothing.
+#[test]
+fn replay_to_subscriber_allocations_per_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("r.mcap");
+    let frames = 40u32;
+    write_pattern(&rec, 2, frames, (320, 240), 30.0, 0).unwrap();
+    let cfg = FramesConfig {
+        root_path: Some(dir.path().to_path_buf()),
+        prefix: Some(format!("ha{}_", std::process::id())),
+        service_prefix: format!("haloalloc{}", std::process::id()),
+        ..FramesConfig::default()
+    };
+    let bus = FrameBus::new(&cfg).unwrap();
+    let clock = MockClock::new(0);
+    let mut cams = Vec::new();
+    let mut pubs = Vec::new();
+    let mut subs = Vec::new();
+    for i in 0..2u32 {
+        let opts = ReplayOptions {
+            pacing: Pacing::Max {
+                clock: clock.clone(),
+            },
+            ..ReplayOptions::default()
+        };
+        let cam = ReplayCamera::open(&rec, i as usize, opts).unwrap();
+        pubs.push(bus.publisher(i, cam.format().frame_len()).unwrap());
+        subs.push(bus.subscriber(i).unwrap());
+        cams.push(cam);
+    }
+    let mut run = |n: u32| {
+        let before = allocs();
+        for _ in 0..n {
+            for ((c, p), s) in cams.iter_mut().zip(pubs.iter_mut()).zip(subs.iter_mut()) {
+                p.publish_from(c).unwrap();
+                let f = s.receive().unwrap().unwrap();
+                assert!(!f.pixels().is_empty());
+            }
+        }
+        (allocs() - before) as f64 / f64::from(2 * n)
+    };
+    run(5); // warm up: buffers grow to a frame's size, connections settle
+    let whole = run(frames - 10);
+
+    // The parts on their own.
+    let mut r = RecordingReader::open(&rec, ReadMode::Strict).unwrap();
+    r.set_filter(|c| c.camera == Some(0));
+    for _ in 0..5 {
+        r.next_message().unwrap();
+    }
+    let b = allocs();
+    for _ in 0..20 {
+        r.next_message().unwrap().unwrap();
+    }
+    assert_eq!(allocs() - b, 0, "reading a recording allocates");
+
+    let (mut loan, mut send, mut recv) = (0, 0, 0);
+    for _ in 0..20 {
+        let a = allocs();
+        let mut l = pubs[0].loan(1000).unwrap();
+        l.header_mut().len = 1000;
+        let b = allocs();
+        l.send().unwrap();
+        let c = allocs();
+        drop(subs[0].receive().unwrap().unwrap());
+        let d = allocs();
+        (loan, send, recv) = (loan + b - a, send + c - b, recv + d - c);
+    }
+    assert_eq!((send, recv), (0, 0), "send or receive allocates");
+    assert_eq!(loan, 20, "iceoryx2's loan: one allocation each");
+
+    let mut jpeg = Vec::new();
+    let mut px = Vec::new();
+    pattern(0, 0, 320, 240, &mut px);
+    jpeg_encoder::Encoder::new(&mut jpeg, 85)
+        .encode(&px, 320, 240, jpeg_encoder::ColorType::Rgb)
+        .unwrap();
+    let mut out = vec![0u8; 320 * 240 * 3];
+    let b = allocs();
+    for _ in 0..10 {
+        decode_into(&jpeg, PixelFormat::Rgb24, 320, 240, &mut out).unwrap();
+    }
+    let decode = (allocs() - b) as f64 / 10.0;
+    eprintln!("allocations per frame: {whole} (jpeg decode {decode}, loan 1)");
+    assert!(
+        whole <= decode + 1.0,
+        "{whole} per frame; decode {decode} + loan 1"
+    );
+}
