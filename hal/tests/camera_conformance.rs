@@ -99,7 +99,34 @@ mod v4l2 {
             backoff_max: Duration::from_secs(2),
             clock: Arc::new(halo_hal::clock::MonotonicClock),
         };
-        let mut cam = V4l2Camera::open(opts).unwrap();
+        let mut cam = V4l2Camera::open(opts.clone()).unwrap();
         conformance(&mut cam, 30, false);
+        drop(cam);
+
+        // USERPTR into shared memory, where the driver allows it.
+        use halo_hal::camera::v4l2::userptr::ShmCapture;
+        use halo_hal::frames::{FrameBus, FramesConfig};
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = FramesConfig {
+            root_path: Some(dir.path().to_path_buf()),
+            prefix: Some(format!("hw{}_", std::process::id())),
+            service_prefix: format!("halohw{}", std::process::id()),
+            ..FramesConfig::default()
+        };
+        let bus = FrameBus::new(&cfg).unwrap();
+        let len = ShmCapture::sample_len(PixelFormat::Yuyv, 640, 1280, 480);
+        let mut publ = bus.publisher_with_loans(0, len, 6).unwrap();
+        let mut sub = bus.subscriber(0).unwrap();
+        match ShmCapture::open(opts, 0, &mut publ) {
+            Ok(mut cap) => {
+                for _ in 0..30 {
+                    let h = cap.capture(&mut publ).unwrap();
+                    let f = sub.receive().unwrap().unwrap();
+                    assert_eq!(f.header().sequence, h.sequence);
+                }
+                assert_eq!(cap.stats().copies, 0);
+            }
+            Err(e) => eprintln!("USERPTR not supported by this driver: {e}"),
+        }
     }
 }

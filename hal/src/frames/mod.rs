@@ -144,12 +144,23 @@ impl FrameBus {
         camera: u32,
         max_frame_len: usize,
     ) -> Result<FramePublisher, FramesError> {
+        self.publisher_with_loans(camera, max_frame_len, 2)
+    }
+
+    /// A publisher that may hold `loans` samples at once (a USERPTR capture
+    /// keeps one queued in the driver per V4L2 buffer).
+    pub fn publisher_with_loans(
+        &self,
+        camera: u32,
+        max_frame_len: usize,
+        loans: usize,
+    ) -> Result<FramePublisher, FramesError> {
         let publisher = self
             .service(camera)?
             .publisher_builder()
             .initial_max_slice_len(max_frame_len)
             .allocation_strategy(AllocationStrategy::Static)
-            .max_loaned_samples(2)
+            .max_loaned_samples(loans.max(1))
             .create()
             .map_err(|e| ipc("create publisher")(&e))?;
         Ok(FramePublisher {

@@ -3,10 +3,12 @@
 //!
 //! Raw frames are copied once from the driver's MMAP buffer into the
 //! caller's buffer (counted in [`CameraStats::copies`]); MJPEG is decoded
-//! straight into it. USERPTR streaming into shared memory is not done yet.
+//! straight into it. [`userptr::ShmCapture`] instead has the driver write raw
+//! frames straight into iceoryx2 samples, where the driver allows USERPTR.
 
 pub mod negotiate;
 pub mod timestamp;
+pub mod userptr;
 
 use super::{mjpeg, Camera, CameraError, CameraStats, FrameMeta, PixelFormat, StreamFormat};
 use crate::clock::{Clock, MonotonicClock};
@@ -90,7 +92,7 @@ impl std::fmt::Debug for V4l2Camera {
     }
 }
 
-fn io_err(name: &str, op: &'static str, source: std::io::Error) -> CameraError {
+pub(crate) fn io_err(name: &str, op: &'static str, source: std::io::Error) -> CameraError {
     if super::io_kind(&source) == super::ErrorKind::Disconnected {
         return CameraError::Disconnected {
             camera: name.to_string(),
@@ -147,6 +149,15 @@ fn enumerate(dev: &Device, want: Want) -> std::io::Result<Vec<Mode>> {
 }
 
 fn open_device(o: &V4l2Options, name: &str) -> Result<(Live, Choice, u32), CameraError> {
+    let (dev, choice, stride) = negotiate_device(o, name)?;
+    let mut stream = v4l::io::mmap::Stream::with_buffers(&dev, BufType::VideoCapture, o.buffers)
+        .map_err(|e| io_err(name, "request buffers", e))?;
+    stream.set_timeout(o.timeout);
+    Ok((Live { stream, _dev: dev }, choice, stride))
+}
+
+/// Opens the device and sets the negotiated format; no buffers yet.
+fn negotiate_device(o: &V4l2Options, name: &str) -> Result<(Device, Choice, u32), CameraError> {
     let dev = Device::with_path(&o.path).map_err(|e| io_err(name, "open", e))?;
     let caps = dev.query_caps().map_err(|e| io_err(name, "querycap", e))?;
     use v4l::capability::Flags as Cap;
@@ -183,10 +194,7 @@ fn open_device(o: &V4l2Options, name: &str) -> Result<(Live, Choice, u32), Camer
     let interval = Fraction::new(1000, (choice.fps * 1000.0).round().max(1.0) as u32);
     let _ = dev.set_params(&v4l::video::capture::Parameters::new(interval));
     let stride = negotiate::stride(choice.format, choice.width, got.stride);
-    let mut stream = v4l::io::mmap::Stream::with_buffers(&dev, BufType::VideoCapture, o.buffers)
-        .map_err(|e| io_err(name, "request buffers", e))?;
-    stream.set_timeout(o.timeout);
-    Ok((Live { stream, _dev: dev }, choice, stride))
+    Ok((dev, choice, stride))
 }
 
 impl V4l2Camera {
