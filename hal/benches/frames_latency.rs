@@ -77,7 +77,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
             if !any {
-                std::hint::spin_loop();
+                // Yield rather than spin: the publisher shares the cores.
+                std::thread::yield_now();
             }
         }
         let dropped = subs.iter().map(|s| s.stats().dropped).sum();

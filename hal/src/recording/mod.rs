@@ -17,6 +17,7 @@ pub mod import;
 pub mod proto;
 pub mod reader;
 pub mod recorder;
+mod records;
 pub mod synth;
 pub mod writer;
 

@@ -61,6 +61,14 @@ impl V4l2Options {
     }
 }
 
+/// Backoff after a failed reopen: doubles up to `max`.
+pub fn next_backoff(current: Duration, max: Duration) -> Duration {
+    current
+        .saturating_mul(2)
+        .min(max)
+        .max(Duration::from_millis(1))
+}
+
 struct Live {
     stream: v4l::io::mmap::Stream<'static>,
     // Kept for the stream's life: the handle closes with it.
@@ -270,7 +278,7 @@ impl V4l2Camera {
     fn schedule_retry(&mut self) {
         self.retry_at_ns = self.opts.clock.now_ns()
             + u64::try_from(self.backoff.as_nanos()).unwrap_or(u64::MAX / 2);
-        self.backoff = (self.backoff * 2).min(self.opts.backoff_max);
+        self.backoff = next_backoff(self.backoff, self.opts.backoff_max);
     }
 }
 
@@ -347,5 +355,43 @@ impl Camera for V4l2Camera {
 
     fn stats(&self) -> CameraStats {
         self.stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backoff_doubles_to_the_cap() {
+        let max = Duration::from_millis(1000);
+        let mut b = Duration::from_millis(100);
+        let mut seen = Vec::new();
+        for _ in 0..6 {
+            seen.push(b.as_millis());
+            b = next_backoff(b, max);
+        }
+        assert_eq!(seen, [100, 200, 400, 800, 1000, 1000]);
+        assert_eq!(next_backoff(Duration::ZERO, max), Duration::from_millis(1));
+    }
+
+    #[test]
+    fn a_missing_device_is_disconnected() {
+        let opts = V4l2Options {
+            path: "/dev/video-halo-none".into(),
+            want: Want {
+                format: PixelFormat::Yuyv,
+                width: 640,
+                height: 480,
+                fps: 30.0,
+            },
+            buffers: 4,
+            timeout: Duration::from_millis(100),
+            backoff_min: Duration::from_millis(10),
+            backoff_max: Duration::from_millis(100),
+            clock: Arc::new(MonotonicClock),
+        };
+        let e = V4l2Camera::open(opts).unwrap_err();
+        assert_eq!(e.kind(), super::super::ErrorKind::Disconnected, "{e}");
     }
 }

@@ -2,104 +2,15 @@
 //! before it. It walks top-level records itself (mcap's own readers do not
 //! report offsets) and leaves record decoding to `mcap::parse_record`.
 
-use super::{parse_camera_topic, JsonTopic};
+mod decode;
+
+pub use super::records::{ChannelInfo, MessageRef, ReadError, ReadMode};
+
+use super::records::{known_opcode, le_u64, op, MESSAGE_HEADER};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
-
-mod op {
-    pub const FOOTER: u8 = 0x02;
-    pub const SCHEMA: u8 = 0x03;
-    pub const CHANNEL: u8 = 0x04;
-    pub const MESSAGE: u8 = 0x05;
-    pub const CHUNK: u8 = 0x06;
-    pub const METADATA: u8 = 0x0c;
-    pub const DATA_END: u8 = 0x0f;
-}
-
-/// Message record header: channel u16, sequence u32, log and publish time u64.
-const MESSAGE_HEADER: usize = 22;
-
-/// Errors reading a recording. Damage (truncation, corruption) carries the
-/// byte offset of the first bad record.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum ReadError {
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("{path}: not an MCAP file (bad magic at byte 0)")]
-    NotMcap { path: PathBuf },
-    #[error("{path}: truncated at byte {offset}")]
-    Truncated { path: PathBuf, offset: u64 },
-    #[error("{path}: corrupt record at byte {offset}: {reason}")]
-    Corrupt {
-        path: PathBuf,
-        offset: u64,
-        reason: String,
-    },
-    #[error("{path}: unsupported at byte {offset}: {what}")]
-    Unsupported {
-        path: PathBuf,
-        offset: u64,
-        what: String,
-    },
-}
-
-impl ReadError {
-    /// Byte offset of the damage, where there is one.
-    pub fn offset(&self) -> Option<u64> {
-        match self {
-            Self::NotMcap { .. } => Some(0),
-            Self::Truncated { offset, .. }
-            | Self::Corrupt { offset, .. }
-            | Self::Unsupported { offset, .. } => Some(*offset),
-            Self::Io { .. } => None,
-        }
-    }
-
-    /// The file itself is bad (the CLI's exit 65), rather than unreadable.
-    pub fn is_damage(&self) -> bool {
-        !matches!(self, Self::Io { .. })
-    }
-}
-
-/// What to do about damage.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ReadMode {
-    /// Check the whole file's structure at open; damage is an error there.
-    Strict,
-    /// Yield everything before the damage, then end; see [`RecordingReader::damage`].
-    Salvage,
-}
-
-/// A channel as the file declares it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ChannelInfo {
-    pub id: u16,
-    pub topic: String,
-    pub schema_name: String,
-    pub message_encoding: String,
-    pub metadata: BTreeMap<String, String>,
-    /// Camera index, for camera topics.
-    pub camera: Option<usize>,
-    pub json: Option<JsonTopic>,
-}
-
-/// One message, borrowing the reader's buffers until the next call.
-#[derive(Debug, Clone, Copy)]
-pub struct MessageRef<'a> {
-    pub channel: &'a ChannelInfo,
-    pub sequence: u32,
-    pub log_time: u64,
-    /// Byte offset of the message record.
-    pub offset: u64,
-    pub data: &'a [u8],
-}
 
 #[derive(Debug, Clone, Copy)]
 struct Last {
@@ -144,26 +55,6 @@ impl std::fmt::Debug for RecordingReader {
             .field("damage", &self.damage)
             .finish_non_exhaustive()
     }
-}
-
-fn le_u16(b: &[u8], at: usize) -> u16 {
-    let mut a = [0u8; 2];
-    a.copy_from_slice(&b[at..at + 2]);
-    u16::from_le_bytes(a)
-}
-fn le_u32(b: &[u8], at: usize) -> u32 {
-    let mut a = [0u8; 4];
-    a.copy_from_slice(&b[at..at + 4]);
-    u32::from_le_bytes(a)
-}
-fn le_u64(b: &[u8], at: usize) -> u64 {
-    let mut a = [0u8; 8];
-    a.copy_from_slice(&b[at..at + 8]);
-    u64::from_le_bytes(a)
-}
-
-fn known_opcode(op: u8) -> bool {
-    (0x01..=0x0f).contains(&op) || op >= 0x80
 }
 
 impl RecordingReader {
@@ -314,146 +205,6 @@ impl RecordingReader {
         self.body.resize(n, 0);
         let r = self.file.read_exact(&mut self.body);
         r.map_err(|e| self.io(e))
-    }
-
-    fn add_channel(&mut self, c: mcap::records::Channel) {
-        let info = ChannelInfo {
-            id: c.id,
-            schema_name: self.schemas.get(&c.schema_id).cloned().unwrap_or_default(),
-            camera: c
-                .metadata
-                .get("camera_index")
-                .and_then(|s| s.parse().ok())
-                .or_else(|| parse_camera_topic(&c.topic)),
-            json: JsonTopic::from_topic(&c.topic),
-            topic: c.topic,
-            message_encoding: c.message_encoding,
-            metadata: c.metadata,
-        };
-        let i = usize::from(info.id);
-        if self.channels.len() <= i {
-            self.channels.resize(i + 1, None);
-            self.wanted.resize(i + 1, false);
-        }
-        self.wanted[i] = self.filter.as_ref().is_none_or(|f| f(&info));
-        self.channels[i] = Some(info);
-        self.new_channel = true;
-    }
-
-    /// Handles a non-message record held in `bytes` (the body or a chunk slice).
-    fn other_record(
-        &mut self,
-        op: u8,
-        at: u64,
-        in_chunk: bool,
-        range: (usize, usize),
-    ) -> Result<(), ReadError> {
-        // Moved out so the record can borrow it while `self` is updated.
-        let src = if in_chunk {
-            std::mem::take(&mut self.chunk)
-        } else {
-            std::mem::take(&mut self.body)
-        };
-        let r = self.handle_record(op, at, &src[range.0..range.1]);
-        if in_chunk {
-            self.chunk = src;
-        } else {
-            self.body = src;
-        }
-        r
-    }
-
-    fn handle_record(&mut self, op: u8, at: u64, bytes: &[u8]) -> Result<(), ReadError> {
-        let rec = match mcap::parse_record(op, bytes) {
-            Ok(r) => r,
-            Err(e) => return Err(self.corrupt(at, e.to_string())),
-        };
-        match rec {
-            mcap::records::Record::Schema { header, .. } => {
-                self.schemas.insert(header.id, header.name);
-            }
-            mcap::records::Record::Channel(c) => self.add_channel(c),
-            mcap::records::Record::Metadata(m) => self.metadata.push((m.name, m.metadata)),
-            mcap::records::Record::Chunk { header, data } => {
-                if !header.compression.is_empty() {
-                    let what = format!("chunk compression {:?}", header.compression);
-                    return Err(ReadError::Unsupported {
-                        path: self.path.clone(),
-                        offset: at,
-                        what,
-                    });
-                }
-                if header.uncompressed_crc != 0 && crc32fast::hash(&data) != header.uncompressed_crc
-                {
-                    return Err(self.corrupt(at, "chunk crc mismatch"));
-                }
-                self.chunk.clear();
-                self.chunk.extend_from_slice(&data);
-                self.chunk_pos = 0;
-                self.chunk_offset = at;
-                self.in_chunk = true;
-            }
-            _ => {}
-        }
-        Ok(())
-    }
-
-    /// Next record inside the current chunk (chunks are never nested).
-    fn advance_chunk(&mut self) -> Result<Option<Last>, ReadError> {
-        let at = self.chunk_offset;
-        let rest = &self.chunk[self.chunk_pos..];
-        if rest.is_empty() {
-            self.in_chunk = false;
-            return Ok(None);
-        }
-        if rest.len() < 9 {
-            return Err(self.corrupt(at, "record cut off inside chunk"));
-        }
-        let op = rest[0];
-        let len = usize::try_from(le_u64(rest, 1)).unwrap_or(usize::MAX);
-        if len > rest.len() - 9 {
-            return Err(self.corrupt(at, "record overruns its chunk"));
-        }
-        let start = self.chunk_pos + 9;
-        self.chunk_pos = start + len;
-        if op == op::MESSAGE {
-            return self.message(at, true, start, start + len).map(Some);
-        }
-        if op == op::CHUNK {
-            return Err(self.corrupt(at, "chunk inside chunk"));
-        }
-        self.other_record(op, at, true, (start, start + len))?;
-        Ok(None)
-    }
-
-    fn message(
-        &self,
-        at: u64,
-        in_chunk: bool,
-        start: usize,
-        end: usize,
-    ) -> Result<Last, ReadError> {
-        let b = if in_chunk { &self.chunk } else { &self.body };
-        if end - start < MESSAGE_HEADER {
-            return Err(self.corrupt(at, "message record too short"));
-        }
-        let channel = le_u16(b, start);
-        if self
-            .channels
-            .get(usize::from(channel))
-            .is_none_or(Option::is_none)
-        {
-            return Err(self.corrupt(at, format!("message on undeclared channel {channel}")));
-        }
-        Ok(Last {
-            channel,
-            sequence: le_u32(b, start + 2),
-            log_time: le_u64(b, start + 6),
-            offset: at,
-            in_chunk,
-            start: start + MESSAGE_HEADER,
-            end,
-        })
     }
 
     /// Moves to the next wanted message; with `stop_on_channel`, also stops
