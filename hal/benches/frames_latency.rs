@@ -124,6 +124,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         pct(&lat, 0.99),
         pct(&lat, 1.0)
     );
+    // The transport alone, without a scheduler in between: send and
+    // receive on one thread.
+    let bus = FrameBus::new(&cfg)?;
+    let len = 640 * 480 * 3;
+    let mut p = bus.publisher(99, len)?;
+    let mut s = bus.subscriber(99)?;
+    let mut same = Vec::with_capacity(1000);
+    for seq in 0..1000u64 {
+        let mut loan = p.loan(len)?;
+        loan.header_mut().sequence = seq;
+        loan.header_mut().len = len as u32;
+        let t = monotonic_ns();
+        loan.send()?;
+        let f = s.receive()?.ok_or("sample not delivered")?;
+        same.push(monotonic_ns() - t);
+        drop(f);
+    }
+    same.sort_unstable();
+    println!(
+        "  same-thread send->receive (no scheduling): p50 {:.1} us, p99 {:.1} us",
+        pct(&same, 0.5),
+        pct(&same, 0.99)
+    );
     println!(
         "  (replay capture = JPEG decode into shm: p50 {:.0} us, p99 {:.0} us)",
         capture_us.get(capture_us.len() / 2).copied().unwrap_or(0),

@@ -180,3 +180,64 @@ fn imports_png_and_reports_bad_input() {
         "{e}"
     );
 }
+
+/// opencv-doc's `vtest.avi` imported as one camera (frames extracted by
+/// `tests/recording-tools/extract-vtest.sh`, which needs ffmpeg).
+#[test]
+fn imports_a_real_video_as_one_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames = dir.path().join("vtest");
+    let script = workspace().join("tests/recording-tools/extract-vtest.sh");
+    let out = std::process::Command::new("sh")
+        .arg(&script)
+        .arg(&frames)
+        .arg("12")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{} failed: {}",
+        script.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let defaults = workspace().join("config/airframes/defaults.toml");
+    let text = format!(
+        "include = [{:?}]\n[vehicle]\nname = \"vtest\"\nradius-m = 0.3\n\
+         [link]\naddress = \"udpout:127.0.0.1:14540\"\n\
+         [[camera]]\nname = \"front\"\nsource = \"v4l2:/dev/video0\"\nwidth = 768\n\
+         height = 576\nfps = 10\n[camera.intrinsics]\nfx = 600.0\nfy = 600.0\n\
+         cx = 384.0\ncy = 288.0\n[camera.extrinsics]\nyaw-deg = 0.0\npitch-deg = 0.0\n\
+         roll-deg = 0.0\n",
+        defaults.display().to_string()
+    );
+    let af_path = dir.path().join("vtest.toml");
+    std::fs::write(&af_path, text).unwrap();
+    let af = halo_config::load(&af_path).unwrap();
+    let rec = dir.path().join("vtest.mcap");
+    let rep = import(&af, &frames, 10.0, &rec).unwrap();
+    assert_eq!(
+        (rep.frame_sets, rep.frames_per_camera.as_slice()),
+        (12, &[12u32][..])
+    );
+    let opts = ReplayOptions {
+        pacing: Pacing::Max {
+            clock: MockClock::new(0),
+        },
+        expect_size: Some((768, 576)),
+        ..ReplayOptions::default()
+    };
+    let mut cam = ReplayCamera::open(&rec, 0, opts).unwrap();
+    let mut a = vec![0u8; cam.format().frame_len()];
+    let mut b = a.clone();
+    cam.next_frame(&mut a).unwrap();
+    for _ in 0..11 {
+        cam.next_frame(&mut b).unwrap();
+    }
+    // People walk: the last frame differs from the first.
+    let diff = a
+        .iter()
+        .zip(&b)
+        .filter(|(x, y)| x.abs_diff(**y) > 40)
+        .count();
+    assert!(diff > 1000, "{diff} pixels changed");
+}

@@ -230,3 +230,37 @@ fn recorder_never_blocks_and_counts_drops() {
     }
     assert_eq!(n, stats.written);
 }
+
+#[test]
+fn recorder_for_the_embedded_airframe_stores_its_config() {
+    let af_path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/airframes/sim-5cam.toml");
+    let af = halo_config::load(&af_path).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run.mcap");
+    let mut r = Recorder::for_airframe(&af, &out).unwrap();
+    let mut px = Vec::new();
+    pattern(4, 0, 640, 480, &mut px);
+    let h = halo_hal::frames::FrameHeader {
+        camera_id: 4,
+        pixel_format: halo_hal::frames::FrameHeader::code(PixelFormat::Rgb24),
+        sequence: 7,
+        timestamp_ns: 99,
+        width: 640,
+        height: 480,
+        stride: 1920,
+        len: px.len() as u32,
+    };
+    assert!(r.try_frame_header(&h, &px));
+    let (files, stats) = r.finish().unwrap();
+    assert_eq!((stats.written, stats.dropped), (1, 0));
+    let mut sets = FrameSetReader::open(&files[0], ReadMode::Strict).unwrap();
+    let s = sets.next_set().unwrap().unwrap();
+    assert_eq!((s.index, s.frames.len()), (7, 5));
+    assert!(s.frames[4].present && !s.frames[0].present);
+    let meta = &sets.reader().metadata()[0].1;
+    assert_eq!(meta["vehicle"], "sim-5cam");
+    let cams: serde_json::Value = serde_json::from_str(&meta["cameras"]).unwrap();
+    assert_eq!(cams[1]["extrinsics"]["yaw_deg"], 72.0);
+    assert!(meta["airframe.toml"].contains("front-right"));
+}

@@ -151,7 +151,6 @@ impl CameraError {
             Self::FormatRejected { .. } => ErrorKind::FormatRejected,
             Self::Overrun { .. } => ErrorKind::Overrun,
             Self::Ended { .. } => ErrorKind::Ended,
-            Self::Recording { source, .. } if source.is_damage() => ErrorKind::Other,
             Self::Io { source, .. } => io_kind(source),
             _ => ErrorKind::Other,
         }
