@@ -155,5 +155,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .copied()
             .unwrap_or(0)
     );
+    drop((p, s, bus, pubs, pub_bus));
+    // iceoryx2 leaves its global management segment behind; it is ours.
+    let prefix = cfg.prefix.unwrap_or_default();
+    for e in std::fs::read_dir("/dev/shm")?.flatten() {
+        if e.file_name().to_string_lossy().starts_with(&prefix) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
     Ok(())
 }

@@ -37,6 +37,22 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Removes the shared-memory files a bus with `prefix` left in /dev/shm
+/// (iceoryx2 keeps its global management segment after the last node).
+struct ShmCleanup(String);
+
+impl Drop for ShmCleanup {
+    fn drop(&mut self) {
+        if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+            for e in dir.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&self.0) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+    }
+}
+
 fn allocs() -> u64 {
     ALLOCS.load(Ordering::Relaxed)
 }
@@ -49,6 +65,7 @@ fn allocs() -> u64 {
 #[test]
 fn replay_to_subscriber_allocations_per_frame() {
     let dir = tempfile::tempdir().unwrap();
+    let _shm = ShmCleanup(format!("ha{}_", std::process::id()));
     let rec = dir.path().join("r.mcap");
     let frames = 40u32;
     write_pattern(&rec, 2, frames, (320, 240), 30.0, 0).unwrap();

@@ -23,6 +23,22 @@ fn config(tag: &str, root: &std::path::Path) -> FramesConfig {
     }
 }
 
+/// Removes the shared-memory files a bus with `prefix` left in /dev/shm
+/// (iceoryx2 keeps its global management segment after the last node).
+struct ShmCleanup(String);
+
+impl Drop for ShmCleanup {
+    fn drop(&mut self) {
+        if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+            for e in dir.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&self.0) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+    }
+}
+
 /// The shared-memory mapping holding `addr`: (file, offset of addr in the file).
 fn backing(addr: usize) -> (String, u64) {
     let maps = std::fs::read_to_string("/proc/self/maps").unwrap();
@@ -56,6 +72,7 @@ fn camera_frames_reach_the_subscriber_without_a_copy() {
         ..ReplayOptions::default()
     };
     let mut cam = ReplayCamera::open(&rec, 0, opts).unwrap();
+    let _shm = ShmCleanup(format!("ht{}zc_", std::process::id()));
     let bus = FrameBus::new(&config("zc", dir.path())).unwrap();
     let len = cam.format().frame_len();
     let mut publ = bus.publisher(0, len).unwrap();
@@ -103,6 +120,7 @@ fn camera_frames_reach_the_subscriber_without_a_copy() {
 #[test]
 fn queues_are_bounded_and_newest_wins() {
     let dir = tempfile::tempdir().unwrap();
+    let _shm = ShmCleanup(format!("ht{}nw_", std::process::id()));
     let bus = FrameBus::new(&config("nw", dir.path())).unwrap();
     let mut publ = bus.publisher(3, 16).unwrap();
     let mut sub = bus.subscriber(3).unwrap();
@@ -165,6 +183,7 @@ const H: usize = 240;
 #[test]
 fn separate_subscriber_process_and_its_kill_9() {
     let dir = tempfile::tempdir().unwrap();
+    let _shm = ShmCleanup(format!("ht{}ms_", std::process::id()));
     let cfg = config("ms", dir.path());
     let root = dir.path().to_str().unwrap().to_string();
     let bus = FrameBus::new(&cfg).unwrap();
@@ -212,6 +231,7 @@ fn separate_subscriber_process_and_its_kill_9() {
 #[test]
 fn separate_publisher_process_and_its_kill_9() {
     let dir = tempfile::tempdir().unwrap();
+    let _shm = ShmCleanup(format!("ht{}mp_", std::process::id()));
     let cfg = config("mp", dir.path());
     let root = dir.path().to_str().unwrap().to_string();
     let bus = FrameBus::new(&cfg).unwrap();
