@@ -99,41 +99,52 @@ fn python_writes(dir: &Path, compression: &str) -> PathBuf {
     out
 }
 
+/// Python's writer chunks, and compresses with zstd by default.
 #[test]
 fn we_read_python_written_mcap() {
-    let dir = tempfile::tempdir().unwrap();
-    let rec = python_writes(dir.path(), "none");
-    let mut sets = FrameSetReader::open(&rec, ReadMode::Strict).unwrap();
-    let mut n = 0;
-    while let Some(s) = sets.next_set().unwrap() {
-        assert_eq!(s.index, n);
-        assert_eq!(
-            s.frames[0].timestamp_ns,
-            1_000_000_000 + u64::from(n) * 100_000_000
-        );
-        n += 1;
-    }
-    assert_eq!(n, 4);
-    let opts = ReplayOptions {
-        pacing: Pacing::Max {
-            clock: MockClock::new(0),
-        },
-        ..ReplayOptions::default()
-    };
-    let mut cam = ReplayCamera::open(&rec, 0, opts).unwrap();
-    let mut buf = vec![0u8; cam.format().frame_len()];
-    for _ in 0..4 {
-        cam.next_frame(&mut buf).unwrap();
-        assert!(buf.iter().all(|&p| (i32::from(p) - 90).abs() <= 3));
+    for compression in ["none", "zstd", "lz4"] {
+        let dir = tempfile::tempdir().unwrap();
+        let rec = python_writes(dir.path(), compression);
+        let mut sets = FrameSetReader::open(&rec, ReadMode::Strict).unwrap();
+        let mut n = 0;
+        while let Some(s) = sets.next_set().unwrap() {
+            assert_eq!(s.index, n);
+            assert_eq!(
+                s.frames[0].timestamp_ns,
+                1_000_000_000 + u64::from(n) * 100_000_000
+            );
+            n += 1;
+        }
+        assert_eq!(n, 4, "{compression}");
+        let opts = ReplayOptions {
+            pacing: Pacing::Max {
+                clock: MockClock::new(0),
+            },
+            ..ReplayOptions::default()
+        };
+        let mut cam = ReplayCamera::open(&rec, 0, opts).unwrap();
+        let mut buf = vec![0u8; cam.format().frame_len()];
+        for _ in 0..4 {
+            cam.next_frame(&mut buf).unwrap();
+            assert!(buf.iter().all(|&p| (i32::from(p) - 90).abs() <= 3));
+        }
     }
 }
 
 #[test]
-fn compressed_chunks_are_reported_not_misread() {
+fn a_damaged_compressed_chunk_is_located() {
     let dir = tempfile::tempdir().unwrap();
     let rec = python_writes(dir.path(), "zstd");
-    let mut sets = FrameSetReader::open(&rec, ReadMode::Strict).unwrap();
-    let e = sets.next_set().unwrap_err();
-    assert!(matches!(e, ReadError::Unsupported { .. }), "{e}");
-    assert!(e.offset().is_some());
+    let mut bytes = std::fs::read(&rec).unwrap();
+    // Flip bytes in the middle of the (only) chunk's compressed data.
+    let mid = bytes.len() / 3;
+    for b in &mut bytes[mid..mid + 16] {
+        *b ^= 0x5a;
+    }
+    std::fs::write(&rec, &bytes).unwrap();
+    let mut sets = FrameSetReader::open(&rec, ReadMode::Salvage).unwrap();
+    while sets.next_set().unwrap().is_some() {}
+    let damage = sets.reader().damage().expect("damage found");
+    assert!(matches!(damage, ReadError::Corrupt { .. }), "{damage}");
+    assert!(damage.offset().unwrap() < mid as u64, "{damage}");
 }

@@ -56,7 +56,8 @@ def write(out, jpeg_path, desc_path, n, compression):
         pool.Add(fd)
     cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.CompressedImage"))
     jpeg = open(jpeg_path, "rb").read()
-    comp = CompressionType.ZSTD if compression == "zstd" else CompressionType.NONE
+    comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}.get(
+        compression, CompressionType.NONE)
     with open(out, "wb") as f:
         w = Writer(f, compression=comp)
         w.start(profile="", library="python-check")

@@ -8,6 +8,11 @@ use crate::recording::records::{
 };
 use crate::recording::JsonTopic;
 
+use std::io::Read;
+
+/// Largest chunk we unpack; larger ones are taken as corrupt headers.
+const MAX_CHUNK: u64 = 1 << 30;
+
 impl RecordingReader {
     pub(super) fn add_channel(&mut self, c: mcap::records::Channel) {
         let info = ChannelInfo {
@@ -68,20 +73,47 @@ impl RecordingReader {
             mcap::records::Record::Channel(c) => self.add_channel(c),
             mcap::records::Record::Metadata(m) => self.metadata.push((m.name, m.metadata)),
             mcap::records::Record::Chunk { header, data } => {
-                if !header.compression.is_empty() {
-                    let what = format!("chunk compression {:?}", header.compression);
-                    return Err(ReadError::Unsupported {
-                        path: self.path.clone(),
-                        offset: at,
-                        what,
-                    });
+                if header.uncompressed_size > MAX_CHUNK {
+                    return Err(self.corrupt(at, "chunk larger than 1 GiB"));
                 }
-                if header.uncompressed_crc != 0 && crc32fast::hash(&data) != header.uncompressed_crc
+                self.chunk.clear();
+                let raw: &[u8] = &data;
+                let unpacked = match header.compression.as_str() {
+                    "" => {
+                        self.chunk.extend_from_slice(raw);
+                        Ok(())
+                    }
+                    "zstd" => ruzstd::decoding::StreamingDecoder::new(raw)
+                        .map_err(|e| e.to_string())
+                        .and_then(|mut d| {
+                            d.read_to_end(&mut self.chunk)
+                                .map(drop)
+                                .map_err(|e| e.to_string())
+                        }),
+                    "lz4" => lz4_flex::frame::FrameDecoder::new(raw)
+                        .read_to_end(&mut self.chunk)
+                        .map(drop)
+                        .map_err(|e| e.to_string()),
+                    other => {
+                        let what = format!("chunk compression {other:?}");
+                        return Err(ReadError::Unsupported {
+                            path: self.path.clone(),
+                            offset: at,
+                            what,
+                        });
+                    }
+                };
+                if let Err(e) = unpacked {
+                    return Err(self.corrupt(at, format!("chunk does not decompress: {e}")));
+                }
+                if self.chunk.len() as u64 != header.uncompressed_size {
+                    return Err(self.corrupt(at, "chunk size differs from its header"));
+                }
+                if header.uncompressed_crc != 0
+                    && crc32fast::hash(&self.chunk) != header.uncompressed_crc
                 {
                     return Err(self.corrupt(at, "chunk crc mismatch"));
                 }
-                self.chunk.clear();
-                self.chunk.extend_from_slice(&data);
                 self.chunk_pos = 0;
                 self.chunk_offset = at;
                 self.in_chunk = true;
