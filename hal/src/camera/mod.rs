@@ -10,7 +10,7 @@ pub mod replay;
 pub mod v4l2;
 
 pub use halo_config::PixelFormat;
-pub use replay::{Pacing, ReplayCamera};
+pub use replay::{open_airframe, Pacing, ReplayCamera, ReplayOptions};
 
 /// What went wrong, in terms a supervisor can act on. Backends map their own
 /// errors to one of these.

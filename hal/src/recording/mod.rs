@@ -10,7 +10,8 @@
 //! - metadata record `airframe` (see [`RecordingInfo::from_airframe`]).
 //!
 //! Messages are written outside chunks so a reader can skip one camera's
-//! frames by seeking, and damage is located to the record.
+//! frames by seeking, and damage is located to the record. The reader also
+//! takes chunked files (uncompressed, zstd, lz4) as other tools write them.
 
 pub mod frameset;
 pub mod import;
@@ -22,9 +23,11 @@ pub mod synth;
 pub mod writer;
 
 pub use import::{import, ImportError, ImportReport};
-pub use reader::{FrameSet, FrameSetReader, MessageRef, ReadError, ReadMode, RecordingReader};
+pub use reader::{
+    ChannelInfo, FrameSet, FrameSetReader, MessageRef, ReadError, ReadMode, RecordingReader,
+};
 pub use recorder::{Recorder, RecorderStats};
-pub use writer::{RecordingWriter, WriteError};
+pub use writer::{RecordingWriter, WriteError, WriterOptions};
 
 use std::collections::BTreeMap;
 
