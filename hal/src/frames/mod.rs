@@ -71,6 +71,19 @@ fn ipc(op: &'static str) -> impl Fn(&dyn std::fmt::Debug) -> FramesError {
 }
 
 impl FramesConfig {
+    /// Defaults, with `HALO_IPC_ROOT` (root path) and `HALO_IPC_PREFIX` (file
+    /// prefix) from the environment when set: the airframe file has no key
+    /// for them yet, and a systemd unit can set them (e.g. with
+    /// `RuntimeDirectory=halo`, `HALO_IPC_ROOT=/run/halo/iceoryx2`).
+    pub fn from_env() -> Self {
+        let var = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty());
+        Self {
+            root_path: var("HALO_IPC_ROOT").map(PathBuf::from),
+            prefix: var("HALO_IPC_PREFIX").and_then(|v| v.into_string().ok()),
+            ..Self::default()
+        }
+    }
+
     /// The iceoryx2 config these settings describe.
     pub fn iceoryx(&self) -> Result<Config, FramesError> {
         let mut c = Config::default();
@@ -327,5 +340,31 @@ impl FrameSubscriber {
 
     pub fn stats(&self) -> SubscriberStats {
         self.stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn root_path_and_prefix_reach_iceoryx2() {
+        let cfg = FramesConfig {
+            root_path: Some("/run/halo/iceoryx2".into()),
+            prefix: Some("halo_".into()),
+            ..FramesConfig::default()
+        };
+        let c = cfg.iceoryx().unwrap();
+        assert_eq!(c.global.root_path().to_string(), "/run/halo/iceoryx2");
+        assert_eq!(c.global.prefix.to_string(), "halo_");
+        let bad = FramesConfig {
+            prefix: Some("no/slash".into()),
+            ..FramesConfig::default()
+        };
+        assert!(bad.iceoryx().is_err());
+        assert_eq!(
+            cfg.service_name(3).unwrap().to_string(),
+            "halo/camera/3/frames"
+        );
     }
 }
