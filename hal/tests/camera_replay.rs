@@ -175,3 +175,57 @@ fn an_airframe_opens_camera_i_of_the_recording() {
         );
     }
 }
+
+#[test]
+fn a_rotated_recording_replays_across_its_files() {
+    use halo_hal::camera::PixelFormat;
+    use halo_hal::recording::synth::pattern;
+    use halo_hal::recording::{CameraInfo, RecordingInfo, RecordingWriter, WriterOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rot.mcap");
+    let info = RecordingInfo {
+        cameras: vec![CameraInfo {
+            name: "c".into(),
+            width: 160,
+            height: 120,
+            fps: 30.0,
+        }],
+        airframe: Default::default(),
+    };
+    let opts = WriterOptions {
+        max_file_bytes: Some(15_000),
+        jpeg_quality: 90,
+    };
+    let mut w = RecordingWriter::create(&rec, info, opts).unwrap();
+    let mut px = Vec::new();
+    for f in 0..20 {
+        pattern(0, f, 160, 120, &mut px);
+        w.write_raw(
+            0,
+            f,
+            u64::from(f) * 1000,
+            PixelFormat::Rgb24,
+            160,
+            120,
+            480,
+            &px,
+        )
+        .unwrap();
+    }
+    assert!(w.finish().unwrap().len() >= 3);
+    let clock = MockClock::new(0);
+    let mut cam = ReplayCamera::open(&rec, 0, max(&clock)).unwrap();
+    let mut buf = vec![0u8; cam.format().frame_len()];
+    let mut seqs = Vec::new();
+    loop {
+        match cam.next_frame(&mut buf) {
+            Ok(m) => seqs.push(m.sequence),
+            Err(e) => {
+                assert_eq!(e.kind(), ErrorKind::Ended, "{e}");
+                break;
+            }
+        }
+    }
+    assert_eq!(seqs, (0..20).collect::<Vec<u64>>());
+    assert_eq!(cam.stats().dropped, 0);
+}

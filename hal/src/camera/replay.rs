@@ -5,7 +5,7 @@ use super::{mjpeg, Camera, CameraError, CameraStats, FrameMeta, PixelFormat, Str
 use crate::clock::{Clock, MockClock, MonotonicClock};
 use crate::recording::proto::decode_compressed_image;
 use crate::recording::{ReadError, ReadMode, RecordingReader};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -56,6 +56,11 @@ impl Default for ReplayOptions {
 pub struct ReplayCamera {
     name: String,
     reader: RecordingReader,
+    /// Rotated recordings go on in `<stem>.<part>.mcap`.
+    base: PathBuf,
+    part: usize,
+    index: usize,
+    mode: ReadMode,
     format: StreamFormat,
     pacing: Pacing,
     /// Clock time that recording time `rec0` maps to (set at the first frame).
@@ -135,6 +140,10 @@ impl ReplayCamera {
         Ok(Self {
             name,
             reader,
+            base: path.to_path_buf(),
+            part: 0,
+            index,
+            mode: opts.mode,
             format,
             pacing: opts.pacing,
             origin: None,
@@ -148,6 +157,28 @@ impl ReplayCamera {
     /// In salvage mode, the damage that ended the replay early.
     pub fn damage(&self) -> Option<&ReadError> {
         self.reader.damage()
+    }
+
+    /// At the end of one file of a rotated recording, moves to the next;
+    /// false when there is none.
+    fn next_part(&mut self) -> Result<bool, CameraError> {
+        let next = crate::recording::writer::part_path(&self.base, self.part + 1);
+        if self.reader.damage().is_some() || !next.is_file() {
+            return Ok(false);
+        }
+        let rec = |source| CameraError::Recording {
+            camera: self.name.clone(),
+            source,
+        };
+        let mut reader = RecordingReader::open(&next, self.mode).map_err(rec)?;
+        let index = self.index;
+        reader.set_filter(move |c| c.camera == Some(index));
+        if reader.find_camera(index).map_err(rec)?.is_none() {
+            return Ok(false);
+        }
+        self.reader = reader;
+        self.part += 1;
+        Ok(true)
     }
 
     /// Maps recording time to clock time, waiting when pacing in real time.
@@ -197,6 +228,9 @@ impl Camera for ReplayCamera {
         let msg = match self.reader.next_message() {
             Ok(Some(m)) => m,
             Ok(None) => {
+                if self.next_part()? {
+                    return self.next_frame(buf);
+                }
                 self.ended = true;
                 return Err(CameraError::Ended {
                     camera: self.name.clone(),

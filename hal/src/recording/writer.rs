@@ -109,7 +109,8 @@ impl std::fmt::Debug for RecordingWriter {
     }
 }
 
-fn part_path(base: &Path, part: usize) -> PathBuf {
+/// File `part` of a rotated recording: `out.mcap`, then `out.1.mcap`, `out.2.mcap`, …
+pub fn part_path(base: &Path, part: usize) -> PathBuf {
     if part == 0 {
         return base.to_path_buf();
     }
