@@ -24,7 +24,7 @@ fn load_rgb(path: &str) -> (u32, u32, Vec<u8>) {
     let mut dec = png::Decoder::new(std::io::BufReader::new(file));
     dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
     let mut reader = dec.read_info().unwrap();
-    let mut buf = vec![0; reader.output_buffer_size()];
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
     let info = reader.next_frame(&mut buf).unwrap();
     let (w, h) = (info.width, info.height);
     let sky = [196.0, 160.0, 130.0];
