@@ -1,0 +1,200 @@
+//! The messages halo sends, built from plain values (no I/O).
+
+use super::sysinfo::Vitals;
+use super::types::{ObstacleMap, SystemStatus, VelocitySetpoint, OBSTACLE_BINS, UNKNOWN_CM};
+use halo_config::SetpointFrame;
+use mavlink::dialects::common::{
+    ComputerStatusFlags, MavAutopilot, MavCmd, MavDistanceSensor, MavFrame, MavMessage,
+    MavModeFlag, MavSeverity, MavState, MavType, PositionTargetTypemask, COMMAND_LONG_DATA,
+    HEARTBEAT_DATA, OBSTACLE_DISTANCE_DATA, ONBOARD_COMPUTER_STATUS_DATA,
+    SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
+};
+
+/// CONTRACT: type ONBOARD_CONTROLLER, autopilot INVALID, status from health.
+pub fn heartbeat(status: SystemStatus) -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: match status {
+            SystemStatus::Boot => MavState::MAV_STATE_BOOT,
+            SystemStatus::Active => MavState::MAV_STATE_ACTIVE,
+            SystemStatus::Critical => MavState::MAV_STATE_CRITICAL,
+        },
+        mavlink_version: 3,
+    })
+}
+
+/// CONTRACT layout: BODY_FRD, 72 bins of 5°, offset 0. A stale map claims nothing.
+pub fn obstacle_distance(map: &ObstacleMap, stale: bool, time_usec: u64) -> MavMessage {
+    let distances = if stale {
+        [UNKNOWN_CM; OBSTACLE_BINS]
+    } else {
+        map.distances_cm
+    };
+    MavMessage::OBSTACLE_DISTANCE(OBSTACLE_DISTANCE_DATA {
+        time_usec,
+        distances,
+        min_distance: map.min_cm,
+        max_distance: map.max_cm,
+        sensor_type: MavDistanceSensor::MAV_DISTANCE_SENSOR_UNKNOWN,
+        increment: 5,
+        increment_f: 5.0,
+        angle_offset: 0.0,
+        frame: MavFrame::MAV_FRAME_BODY_FRD,
+    })
+}
+
+/// Velocity-only type mask: position, acceleration and yaw ignored; yaw rate used.
+pub fn velocity_type_mask() -> PositionTargetTypemask {
+    PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Y_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Z_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+}
+
+pub fn setpoint(
+    sp: &VelocitySetpoint,
+    frame: SetpointFrame,
+    target: (u8, u8),
+    time_boot_ms: u32,
+) -> MavMessage {
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms,
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+        vx: sp.vx,
+        vy: sp.vy,
+        vz: sp.vz,
+        afx: 0.0,
+        afy: 0.0,
+        afz: 0.0,
+        yaw: 0.0,
+        yaw_rate: sp.yaw_rate,
+        type_mask: velocity_type_mask(),
+        target_system: target.0,
+        target_component: target.1,
+        coordinate_frame: match frame {
+            SetpointFrame::LocalNed => MavFrame::MAV_FRAME_LOCAL_NED,
+            // Deprecated in the XML, but it is what PX4 and ArduPilot accept for
+            // body-relative velocity in this message.
+            #[allow(deprecated)]
+            SetpointFrame::BodyNed => MavFrame::MAV_FRAME_BODY_NED,
+        },
+    })
+}
+
+/// "halo <STATUS>: <reason>" cut to 50 bytes; CRITICAL health → CRITICAL severity.
+pub fn statustext(status: SystemStatus, reason: &str) -> MavMessage {
+    let mut text = [0u8; 50];
+    let mut n = 0;
+    for part in ["halo ", status.name(), ": ", reason] {
+        for b in part.bytes() {
+            if n < text.len() {
+                text[n] = b;
+                n += 1;
+            }
+        }
+    }
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity: match status {
+            SystemStatus::Critical => MavSeverity::MAV_SEVERITY_CRITICAL,
+            SystemStatus::Boot | SystemStatus::Active => MavSeverity::MAV_SEVERITY_WARNING,
+        },
+        text: text.into(),
+        id: 0,
+        chunk_seq: 0,
+    })
+}
+
+pub fn onboard_computer_status(v: &Vitals, time_usec: u64) -> MavMessage {
+    let mut cpu_combined = [u8::MAX; 10];
+    cpu_combined[0] = v.cpu_combined;
+    MavMessage::ONBOARD_COMPUTER_STATUS(ONBOARD_COMPUTER_STATUS_DATA {
+        time_usec,
+        uptime: v.uptime_ms,
+        ram_usage: v.ram_used_mib,
+        ram_total: v.ram_total_mib,
+        storage_type: [u32::MAX; 4],
+        storage_usage: [u32::MAX; 4],
+        storage_total: [u32::MAX; 4],
+        link_type: [0; 6],
+        link_tx_rate: [u32::MAX; 6],
+        link_rx_rate: [u32::MAX; 6],
+        link_tx_max: [u32::MAX; 6],
+        link_rx_max: [u32::MAX; 6],
+        fan_speed: [i16::MAX; 4],
+        mavtype: 0,
+        cpu_cores: v.cpu_cores,
+        cpu_combined,
+        gpu_cores: [u8::MAX; 4],
+        gpu_combined: [u8::MAX; 10],
+        temperature_board: i8::MAX,
+        temperature_core: v.temps_c,
+        status_flags: ComputerStatusFlags::empty(),
+    })
+}
+
+/// COMMAND_LONG MAV_CMD_SET_MESSAGE_INTERVAL.
+pub fn set_message_interval(
+    target: (u8, u8),
+    message_id: u32,
+    interval_us: u32,
+    confirmation: u8,
+) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: message_id as f32,
+        param2: interval_us as f32,
+        param3: 0.0,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        param7: 0.0,
+        command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        target_system: target.0,
+        target_component: target.1,
+        confirmation,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stale_map_sends_every_bin_unknown() {
+        let mut m = ObstacleMap::unknown(30, 2000);
+        m.distances_cm[3] = 500;
+        let MavMessage::OBSTACLE_DISTANCE(d) = obstacle_distance(&m, true, 1) else {
+            panic!("wrong message")
+        };
+        assert!(d.distances.iter().all(|x| *x == UNKNOWN_CM));
+        assert_eq!((d.min_distance, d.max_distance), (30, 2000));
+        let MavMessage::OBSTACLE_DISTANCE(d) = obstacle_distance(&m, false, 1) else {
+            panic!("wrong message")
+        };
+        assert_eq!(d.distances[3], 500);
+        assert_eq!(d.frame, MavFrame::MAV_FRAME_BODY_FRD);
+        assert_eq!((d.increment, d.increment_f, d.angle_offset), (5, 5.0, 0.0));
+    }
+
+    #[test]
+    fn type_mask_is_velocity_and_yaw_rate_only() {
+        assert_eq!(velocity_type_mask().bits(), 0b0101_1100_0111);
+    }
+
+    #[test]
+    fn statustext_is_cut_to_50() {
+        let MavMessage::STATUSTEXT(t) = statustext(SystemStatus::Critical, &"x".repeat(80)) else {
+            panic!("wrong message")
+        };
+        assert_eq!(t.severity, MavSeverity::MAV_SEVERITY_CRITICAL);
+        assert!(t.text.to_str().unwrap().starts_with("halo CRITICAL: xx"));
+        assert_eq!(t.text.iter().filter(|b| **b != 0).count(), 50);
+    }
+}

@@ -1,0 +1,249 @@
+//! What the link knows about the vehicle: a `Copy` snapshot the stages read
+//! lock-free. Every reading carries its receive time (link clock, ns; 0 = never).
+
+use super::mode::{self, Autopilot};
+use super::seqlock::{f32x2, un_f32x2, Words};
+
+/// One reading and when it arrived.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Stamped<T> {
+    pub value: T,
+    /// Receive time on the link's clock, ns; 0 = never received.
+    pub rx_ns: u64,
+}
+
+impl<T: Copy> Stamped<T> {
+    /// Age at `now_ns`; `None` when never received.
+    pub fn age_ns(&self, now_ns: u64) -> Option<u64> {
+        (self.rx_ns != 0).then(|| now_ns.saturating_sub(self.rx_ns))
+    }
+    /// The value if it is younger than `max_age_ns`.
+    pub fn fresh(&self, now_ns: u64, max_age_ns: u64) -> Option<T> {
+        match self.age_ns(now_ns) {
+            Some(a) if a <= max_age_ns => Some(self.value),
+            _ => None,
+        }
+    }
+}
+
+/// ATTITUDE: radians and rad/s.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Attitude {
+    pub roll: f32,
+    pub pitch: f32,
+    pub yaw: f32,
+    pub rollspeed: f32,
+    pub pitchspeed: f32,
+    pub yawspeed: f32,
+}
+
+/// LOCAL_POSITION_NED: metres and m/s.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LocalPosition {
+    pub x: f32,
+    pub y: f32,
+    pub z: f32,
+    pub vx: f32,
+    pub vy: f32,
+    pub vz: f32,
+}
+
+/// Where an altitude-above-ground figure came from, best first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AglSource {
+    /// Downward DISTANCE_SENSOR.
+    Rangefinder,
+    /// ALTITUDE.altitude_relative.
+    Altitude,
+    /// GLOBAL_POSITION_INT.relative_alt.
+    GlobalPosition,
+}
+
+/// The vehicle as last heard.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct VehicleSnapshot {
+    pub autopilot: Autopilot,
+    /// The autopilot's system and component id (0 until one is found).
+    pub system_id: u8,
+    pub component_id: u8,
+    /// The autopilot's HEARTBEAT arrived within `link.heartbeat-timeout-ms`.
+    pub alive: bool,
+    pub armed: bool,
+    pub base_mode: u8,
+    pub custom_mode: u32,
+    /// MAV_STATE the autopilot reports.
+    pub system_status: u8,
+    pub heartbeat_rx_ns: u64,
+    pub attitude: Stamped<Attitude>,
+    pub local_position: Stamped<LocalPosition>,
+    /// Downward rangefinder, metres.
+    pub rangefinder_m: Stamped<f32>,
+    /// ALTITUDE.altitude_relative, metres.
+    pub altitude_relative_m: Stamped<f32>,
+    /// GLOBAL_POSITION_INT.relative_alt, metres.
+    pub global_relative_m: Stamped<f32>,
+}
+
+impl VehicleSnapshot {
+    /// Named flight mode ("OFFBOARD", "GUIDED", "AUTO.MISSION", ... or "UNKNOWN").
+    pub fn mode_name(&self) -> &'static str {
+        mode::mode_name(self.autopilot, self.base_mode & 1 != 0, self.custom_mode)
+    }
+    /// Alive and in OFFBOARD (PX4) / GUIDED (ArduPilot).
+    pub fn accepts_setpoints(&self) -> bool {
+        self.alive && mode::accepts_setpoints(self.autopilot, self.base_mode & 1 != 0, self.custom_mode)
+    }
+    /// Height above ground from the best source younger than `max_age_ns`.
+    pub fn altitude_above_ground(&self, now_ns: u64, max_age_ns: u64) -> Option<(f32, AglSource)> {
+        let f = |s: &Stamped<f32>, src| s.fresh(now_ns, max_age_ns).map(|v| (v, src));
+        f(&self.rangefinder_m, AglSource::Rangefinder)
+            .or_else(|| f(&self.altitude_relative_m, AglSource::Altitude))
+            .or_else(|| f(&self.global_relative_m, AglSource::GlobalPosition))
+    }
+}
+
+pub(crate) const VEHICLE_WORDS: usize = 17;
+
+impl Words<VEHICLE_WORDS> for VehicleSnapshot {
+    fn to_words(&self) -> [u64; VEHICLE_WORDS] {
+        let a = &self.attitude.value;
+        let p = &self.local_position.value;
+        [
+            self.autopilot.code()
+                | (u64::from(self.system_id) << 8)
+                | (u64::from(self.component_id) << 16)
+                | (u64::from(self.base_mode) << 24)
+                | (u64::from(self.system_status) << 32)
+                | (u64::from(self.alive) << 40)
+                | (u64::from(self.armed) << 41),
+            u64::from(self.custom_mode),
+            self.heartbeat_rx_ns,
+            f32x2(a.roll, a.pitch),
+            f32x2(a.yaw, a.rollspeed),
+            f32x2(a.pitchspeed, a.yawspeed),
+            self.attitude.rx_ns,
+            f32x2(p.x, p.y),
+            f32x2(p.z, p.vx),
+            f32x2(p.vy, p.vz),
+            self.local_position.rx_ns,
+            f32x2(self.rangefinder_m.value, self.altitude_relative_m.value),
+            f32x2(self.global_relative_m.value, 0.0),
+            self.rangefinder_m.rx_ns,
+            self.altitude_relative_m.rx_ns,
+            self.global_relative_m.rx_ns,
+            0,
+        ]
+    }
+    fn from_words(w: &[u64; VEHICLE_WORDS]) -> Self {
+        let byte = |s: u32| ((w[0] >> s) & 0xFF) as u8;
+        let (roll, pitch) = un_f32x2(w[3]);
+        let (yaw, rollspeed) = un_f32x2(w[4]);
+        let (pitchspeed, yawspeed) = un_f32x2(w[5]);
+        let (x, y) = un_f32x2(w[7]);
+        let (z, vx) = un_f32x2(w[8]);
+        let (vy, vz) = un_f32x2(w[9]);
+        let (rng, alt) = un_f32x2(w[11]);
+        let (gpi, _) = un_f32x2(w[12]);
+        Self {
+            autopilot: Autopilot::from_code(w[0] & 0xFF),
+            system_id: byte(8),
+            component_id: byte(16),
+            base_mode: byte(24),
+            system_status: byte(32),
+            alive: (w[0] >> 40) & 1 == 1,
+            armed: (w[0] >> 41) & 1 == 1,
+            custom_mode: (w[1] & 0xFFFF_FFFF) as u32,
+            heartbeat_rx_ns: w[2],
+            attitude: Stamped {
+                value: Attitude {
+                    roll,
+                    pitch,
+                    yaw,
+                    rollspeed,
+                    pitchspeed,
+                    yawspeed,
+                },
+                rx_ns: w[6],
+            },
+            local_position: Stamped {
+                value: LocalPosition { x, y, z, vx, vy, vz },
+                rx_ns: w[10],
+            },
+            rangefinder_m: Stamped {
+                value: rng,
+                rx_ns: w[13],
+            },
+            altitude_relative_m: Stamped {
+                value: alt,
+                rx_ns: w[14],
+            },
+            global_relative_m: Stamped {
+                value: gpi,
+                rx_ns: w[15],
+            },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn snapshot_round_trips_through_words() {
+        let s = VehicleSnapshot {
+            autopilot: Autopilot::ArduPilot,
+            system_id: 7,
+            component_id: 1,
+            alive: true,
+            armed: true,
+            base_mode: 0x81,
+            custom_mode: 4,
+            system_status: 4,
+            heartbeat_rx_ns: 11,
+            attitude: Stamped {
+                value: Attitude {
+                    roll: 0.1,
+                    pitch: 0.2,
+                    yaw: 0.3,
+                    rollspeed: 0.4,
+                    pitchspeed: 0.5,
+                    yawspeed: 0.6,
+                },
+                rx_ns: 12,
+            },
+            local_position: Stamped {
+                value: LocalPosition {
+                    x: 1.0,
+                    y: 2.0,
+                    z: 3.0,
+                    vx: 4.0,
+                    vy: 5.0,
+                    vz: 6.0,
+                },
+                rx_ns: 13,
+            },
+            rangefinder_m: Stamped { value: 2.5, rx_ns: 14 },
+            altitude_relative_m: Stamped { value: 3.5, rx_ns: 15 },
+            global_relative_m: Stamped { value: 4.5, rx_ns: 16 },
+        };
+        assert_eq!(VehicleSnapshot::from_words(&s.to_words()), s);
+        assert_eq!(s.mode_name(), "GUIDED");
+        assert!(s.accepts_setpoints());
+    }
+
+    #[test]
+    fn agl_prefers_fresh_rangefinder_then_falls_back() {
+        let mut s = VehicleSnapshot::default();
+        assert_eq!(s.altitude_above_ground(100, 10), None);
+        s.global_relative_m = Stamped { value: 9.0, rx_ns: 95 };
+        s.rangefinder_m = Stamped { value: 2.0, rx_ns: 50 };
+        assert_eq!(
+            s.altitude_above_ground(100, 10),
+            Some((9.0, AglSource::GlobalPosition)),
+            "rangefinder is stale"
+        );
+        s.rangefinder_m.rx_ns = 99;
+        assert_eq!(s.altitude_above_ground(100, 10), Some((2.0, AglSource::Rangefinder)));
+    }
+}
