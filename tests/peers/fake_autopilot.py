@@ -177,6 +177,8 @@ def main():
             if t == "BAD_DATA":
                 continue
             rec = msg.to_dict()
+            if "type" in rec:  # a field named `type` (HEARTBEAT): keep it apart
+                rec["mav_type"] = rec.pop("type")
             rec["t"] = time.monotonic() - t0
             rec["type"] = t
             rec["_sysid"] = msg.get_srcSystem()

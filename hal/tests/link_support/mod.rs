@@ -1,0 +1,214 @@
+//! Shared helpers for the link tests: find Python, run the pymavlink fake
+//! autopilot as a child process, read what it logged, build an airframe.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, dead_code)]
+
+use halo_hal::clock::MonotonicClock;
+use halo_hal::link::{LinkHandle, ObstacleMap, SystemStatus, VelocitySetpoint};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+/// Peer tests measure rates: run them one at a time so they do not starve each other.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+pub fn serial() -> MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// `$HALO_PYTHON`, else `<workspace>/.venv/bin/python`; a missing one fails the test.
+pub fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("HALO_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let venv = workspace().join(".venv/bin/python");
+    if venv.exists() {
+        return venv;
+    }
+    panic!(
+        "no Python for the MAVLink peers: set HALO_PYTHON, or create the venv with\n  \
+         python3 -m venv .venv && .venv/bin/pip install -r tests/peers/requirements.txt\n\
+         (in {})",
+        workspace().display()
+    );
+}
+
+pub fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+pub fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A running fake autopilot; killed when dropped.
+pub struct Peer {
+    child: Child,
+    pub log: PathBuf,
+}
+
+impl Peer {
+    pub fn start(dir: &Path, name: &str, args: &[&str]) -> Peer {
+        let log = dir.join(format!("{name}.jsonl"));
+        let script = workspace().join("tests/peers/fake_autopilot.py");
+        let child = Command::new(python())
+            .arg(script)
+            .args(args)
+            .arg("--log")
+            .arg(&log)
+            .env("MAVLINK20", "1")
+            .spawn()
+            .expect("start the fake autopilot");
+        Peer { child, log }
+    }
+
+    /// Wait for the peer to finish its scripted run; it must exit 0.
+    pub fn wait(&mut self, limit: Duration) {
+        let t0 = Instant::now();
+        loop {
+            if let Some(st) = self.child.try_wait().unwrap() {
+                assert!(st.success(), "fake autopilot failed: {st}");
+                return;
+            }
+            assert!(t0.elapsed() < limit, "fake autopilot did not finish");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    pub fn records(&self) -> Vec<Value> {
+        read_log(&self.log)
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+pub fn read_log(path: &Path) -> Vec<Value> {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    text.lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+pub fn of_type<'a>(recs: &'a [Value], t: &str) -> Vec<&'a Value> {
+    recs.iter().filter(|r| r["type"] == t).collect()
+}
+
+/// Messages per second of `t` between `from` and `to` seconds of the peer's run.
+pub fn rate(recs: &[Value], t: &str, from: f64, to: f64) -> f64 {
+    let n = of_type(recs, t)
+        .iter()
+        .filter(|r| {
+            let at = r["t"].as_f64().unwrap();
+            at >= from && at < to
+        })
+        .count();
+    n as f64 / (to - from)
+}
+
+/// The shipped simulation airframe, pointed at `address`.
+pub fn airframe(address: &str) -> halo_config::Airframe {
+    let mut a = halo_config::load(&workspace().join("config/airframes/sim-5cam.toml"))
+        .unwrap_or_else(|e| panic!("sim airframe: {e:?}"));
+    a.link.address = address.parse().unwrap();
+    a
+}
+
+/// The sector map the driver publishes: bin i = 100 + 10·i cm.
+pub fn test_map(stamp_ns: u64) -> ObstacleMap {
+    let mut m = ObstacleMap::unknown(30, 2000);
+    for (i, d) in m.distances_cm.iter_mut().enumerate() {
+        *d = 100 + 10 * i as u16;
+    }
+    m.stamp_ns = stamp_ns;
+    m
+}
+
+pub const TEST_VX: f32 = 1.0;
+
+/// Plays the daemon: fresh map and setpoint every 50 ms, BOOT → ACTIVE at 1 s
+/// → CRITICAL at `critical_at`.
+pub async fn drive(link: Arc<LinkHandle>, run_for: Duration, critical_at: Duration) {
+    let clock = MonotonicClock;
+    let t0 = Instant::now();
+    let mut health = SystemStatus::Boot;
+    while t0.elapsed() < run_for {
+        use halo_hal::clock::Clock;
+        let now = clock.now_ns();
+        link.publish_obstacles(&test_map(now));
+        link.publish_setpoint(&VelocitySetpoint {
+            vx: TEST_VX,
+            vy: 0.0,
+            vz: 0.0,
+            yaw_rate: 0.0,
+            stamp_ns: now,
+        })
+        .unwrap();
+        let want = if t0.elapsed() >= critical_at {
+            SystemStatus::Critical
+        } else if t0.elapsed() >= Duration::from_secs(1) {
+            SystemStatus::Active
+        } else {
+            SystemStatus::Boot
+        };
+        if want != health {
+            health = want;
+            link.set_health(want, "test driver");
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// CONTRACT checks on one OBSTACLE_DISTANCE as pymavlink decoded it.
+pub fn assert_obstacle_fields(r: &Value, fresh: bool) {
+    assert_eq!(r["frame"], 12, "BODY_FRD: {r}");
+    assert_eq!(r["increment"], 5);
+    assert_eq!(r["increment_f"].as_f64(), Some(5.0));
+    assert_eq!(r["angle_offset"].as_f64(), Some(0.0));
+    assert_eq!(r["min_distance"], 30);
+    assert_eq!(r["max_distance"], 2000);
+    let d: Vec<u64> = r["distances"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    assert_eq!(d.len(), 72);
+    for (i, v) in d.iter().enumerate() {
+        let want = if fresh { 100 + 10 * i as u64 } else { 65535 };
+        assert_eq!(*v, want, "bin {i}");
+    }
+}
+
+/// CONTRACT checks on halo's HEARTBEAT as pymavlink decoded it.
+pub fn assert_heartbeat_fields(r: &Value, sysid: u64) {
+    assert_eq!(r["type"], "HEARTBEAT");
+    assert_eq!(r["_sysid"], sysid);
+    assert_eq!(r["_compid"], 196);
+    assert_eq!(r["autopilot"], 8, "MAV_AUTOPILOT_INVALID");
+    assert_eq!(r["mav_type"], 18, "MAV_TYPE_ONBOARD_CONTROLLER");
+    assert_eq!(r["custom_mode"], 0);
+    let st = r["system_status"].as_u64().unwrap();
+    assert!([1, 4, 5].contains(&st), "BOOT/ACTIVE/CRITICAL, got {st}");
+}
