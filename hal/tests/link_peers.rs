@@ -7,49 +7,11 @@
 mod link_support;
 
 use halo_hal::clock::MonotonicClock;
-use halo_hal::link::{Autopilot, Link, LinkHandle};
+use halo_hal::link::{Autopilot, Link};
 use link_support::*;
 use serde_json::Value;
-use std::path::Path;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
-
-const PEER_LIMIT: Duration = Duration::from_secs(30);
-
-/// Start the peer and wait until it has opened its socket (its log exists).
-fn start_peer(dir: &Path, name: &str, args: &[&str]) -> Peer {
-    let p = Peer::start(dir, name, args);
-    let t0 = Instant::now();
-    while !p.log.exists() {
-        assert!(t0.elapsed() < Duration::from_secs(20), "peer never started");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    p
-}
-
-async fn wait_alive(link: &LinkHandle, limit: Duration) {
-    let t0 = Instant::now();
-    while !link.vehicle().alive {
-        assert!(t0.elapsed() < limit, "autopilot never seen; metrics {:?}", link.metrics());
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-}
-
-async fn finish(mut peer: Peer) -> Peer {
-    tokio::task::spawn_blocking(move || {
-        peer.wait(PEER_LIMIT);
-        peer
-    })
-    .await
-    .unwrap()
-}
-
-async fn stop(link: Arc<LinkHandle>) {
-    let link = Arc::try_unwrap(link).expect("driver still holds the link");
-    let t0 = Instant::now();
-    link.shutdown().await;
-    assert!(t0.elapsed() < Duration::from_millis(300), "shutdown took {:?}", t0.elapsed());
-}
+use std::time::Duration;
 
 fn times(recs: &[&Value]) -> Vec<f64> {
     recs.iter().map(|r| r["t"].as_f64().unwrap()).collect()

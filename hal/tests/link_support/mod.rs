@@ -212,3 +212,49 @@ pub fn assert_heartbeat_fields(r: &Value, sysid: u64) {
     let st = r["system_status"].as_u64().unwrap();
     assert!([1, 4, 5].contains(&st), "BOOT/ACTIVE/CRITICAL, got {st}");
 }
+
+pub const PEER_LIMIT: Duration = Duration::from_secs(30);
+
+/// Start the peer and wait until it has opened its socket (its log exists).
+pub fn start_peer(dir: &Path, name: &str, args: &[&str]) -> Peer {
+    let p = Peer::start(dir, name, args);
+    let t0 = Instant::now();
+    while !p.log.exists() {
+        assert!(t0.elapsed() < Duration::from_secs(20), "peer never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    p
+}
+
+pub async fn wait_alive(link: &LinkHandle, limit: Duration) {
+    let t0 = Instant::now();
+    while !link.vehicle().alive {
+        assert!(t0.elapsed() < limit, "autopilot never seen; metrics {:?}", link.metrics());
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+pub async fn finish(mut peer: Peer) -> Peer {
+    tokio::task::spawn_blocking(move || {
+        peer.wait(PEER_LIMIT);
+        peer
+    })
+    .await
+    .unwrap()
+}
+
+pub async fn stop(link: Arc<LinkHandle>) {
+    let link = Arc::try_unwrap(link).expect("driver still holds the link");
+    let t0 = Instant::now();
+    link.shutdown().await;
+    assert!(t0.elapsed() < Duration::from_millis(300), "shutdown took {:?}", t0.elapsed());
+}
+
+/// One-second-apart snapshots are enough to watch state change in these tests.
+pub async fn wait_for(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !cond() {
+        assert!(t0.elapsed() < limit, "timed out waiting for {what}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}

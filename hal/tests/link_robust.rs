@@ -1,0 +1,173 @@
+//! The link under stress, against the pymavlink fake autopilot: signing both
+//! ways, an unsigned sender, link loss and return (UDP and TCP), and a flood
+//! of garbage and hostile frames while OBSTACLE_DISTANCE keeps its rate.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod link_support;
+
+use halo_hal::clock::MonotonicClock;
+use halo_hal::link::Link;
+use link_support::*;
+use std::sync::Arc;
+use std::time::Duration;
+
+const KEY_HEX: &str = "000102030405060708090a0b0c0d0e0f101112131415161718191a1b1c1d1e1f";
+
+fn key() -> [u8; 32] {
+    std::array::from_fn(|i| i as u8)
+}
+
+fn signing(accept_unsigned: bool) -> halo_config::Signing {
+    halo_config::Signing {
+        key: key(),
+        key_file: "/dev/null".into(),
+        link_id: 1,
+        accept_unsigned,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn signed_both_ways() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_udp_port();
+    let url = format!("udpin:127.0.0.1:{port}");
+    let peer = start_peer(
+        dir.path(),
+        "signed",
+        &["--url", &url, "--sign-key", KEY_HEX, "--duration", "3"],
+    );
+    let mut a = airframe(&format!("udpout:127.0.0.1:{port}"));
+    a.link.signing = Some(signing(false));
+    let link = Arc::new(Link::start(&a, Arc::new(MonotonicClock)).await.unwrap());
+    wait_alive(&link, Duration::from_secs(10)).await;
+    wait_for("signed ATTITUDE", Duration::from_secs(3), || {
+        link.vehicle().attitude.rx_ns != 0
+    })
+    .await;
+    drive(link.clone(), Duration::from_secs(1), Duration::from_secs(9)).await;
+    let peer = finish(peer).await;
+    let m = link.metrics();
+    stop(link).await;
+    assert_eq!(m.bad_signature, 0, "{m:?}");
+    let recs = peer.records();
+    let ours: Vec<_> = recs.iter().filter(|r| r["_compid"] == 196).collect();
+    assert!(ours.len() > 10, "halo's messages reached the signing peer");
+    assert!(ours.iter().all(|r| r["_signed"] == true), "every halo message is signed");
+    let end = of_type(&recs, "_END");
+    let end = end.last().expect("peer summary");
+    assert!(end["goodsig"].as_u64().unwrap() > 10, "{end}");
+    assert_eq!(end["badsig"], 0, "{end}");
+    assert_eq!(end["reject"], 0, "{end}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unsigned_sender_is_ignored_when_signing_is_required() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_udp_port();
+    let url = format!("udpout:127.0.0.1:{port}");
+    let peer = start_peer(dir.path(), "unsigned", &["--url", &url, "--duration", "2.5"]);
+    let mut a = airframe(&format!("udpin:127.0.0.1:{port}"));
+    a.link.signing = Some(signing(false));
+    let link = Arc::new(Link::start(&a, Arc::new(MonotonicClock)).await.unwrap());
+    // HEARTBEAT passes unsigned (as on PX4), so the autopilot is seen...
+    wait_alive(&link, Duration::from_secs(10)).await;
+    let peer = finish(peer).await;
+    let v = link.vehicle();
+    let m = link.metrics();
+    stop(link).await;
+    // ...but none of its state messages are believed.
+    assert_eq!(v.attitude.rx_ns, 0, "unsigned ATTITUDE was accepted");
+    assert_eq!(v.local_position.rx_ns, 0);
+    assert!(m.bad_signature > 20, "{m:?}");
+    assert_eq!(m.intervals_confirmed, 0, "unsigned ACKs do not count");
+    assert!(!of_type(&peer.records(), "OBSTACLE_DISTANCE").is_empty());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn udp_peer_lost_and_back() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_udp_port();
+    let url = format!("udpout:127.0.0.1:{port}");
+    let mut a = airframe(&format!("udpin:127.0.0.1:{port}"));
+    a.link.heartbeat_timeout_ms = 1500;
+    let mut first = start_peer(dir.path(), "first", &["--url", &url, "--duration", "20"]);
+    let link = Arc::new(Link::start(&a, Arc::new(MonotonicClock)).await.unwrap());
+    wait_alive(&link, Duration::from_secs(10)).await;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    first.kill();
+    wait_for("heartbeat timeout", Duration::from_secs(4), || !link.vehicle().alive).await;
+    assert_eq!(link.metrics().autopilot_timeouts, 1);
+    // A new process: new source port; halo must answer it without a restart.
+    let second = start_peer(dir.path(), "second", &["--url", &url, "--duration", "3"]);
+    wait_alive(&link, Duration::from_secs(10)).await;
+    let second = finish(second).await;
+    stop(link).await;
+    let recs = second.records();
+    let od_rate = rate(&recs, "OBSTACLE_DISTANCE", 0.5, 2.5);
+    assert!((9.0..=11.0).contains(&od_rate), "resumed OBSTACLE_DISTANCE rate {od_rate}");
+    assert!(!of_type(&recs, "HEARTBEAT").is_empty());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tcp_peer_closes_and_halo_reconnects() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_tcp_port();
+    let url = format!("tcpin:127.0.0.1:{port}");
+    let mut a = airframe(&format!("tcpout:127.0.0.1:{port}"));
+    a.link.heartbeat_timeout_ms = 1500;
+    let mut first = start_peer(dir.path(), "first", &["--url", &url, "--duration", "20"]);
+    let link = Arc::new(Link::start(&a, Arc::new(MonotonicClock)).await.unwrap());
+    wait_alive(&link, Duration::from_secs(10)).await;
+    assert!(link.is_connected());
+    first.kill();
+    wait_for("disconnect", Duration::from_secs(5), || !link.is_connected()).await;
+    let second = start_peer(dir.path(), "second", &["--url", &url, "--duration", "3"]);
+    wait_for("reconnect", Duration::from_secs(10), || link.is_connected()).await;
+    wait_alive(&link, Duration::from_secs(10)).await;
+    let second = finish(second).await;
+    let m = link.metrics();
+    stop(link).await;
+    assert!(m.connects >= 2, "{m:?}");
+    let recs = second.records();
+    assert!(of_type(&recs, "HEARTBEAT").len() >= 2, "heartbeats after reconnect");
+    assert!(of_type(&recs, "OBSTACLE_DISTANCE").len() >= 15);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn flood_and_garbage_do_not_stall_obstacle_distance() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_udp_port();
+    let url = format!("udpout:127.0.0.1:{port}");
+    let peer = start_peer(
+        dir.path(),
+        "flood",
+        &[
+            "--url", &url, "--duration", "6", "--garbage-bytes", "1000000", "--flood-rate", "10000",
+        ],
+    );
+    let a = airframe(&format!("udpin:127.0.0.1:{port}"));
+    let link = Arc::new(Link::start(&a, Arc::new(MonotonicClock)).await.unwrap());
+    wait_alive(&link, Duration::from_secs(10)).await;
+    drive(link.clone(), Duration::from_secs(6), Duration::from_secs(99)).await;
+    let peer = finish(peer).await;
+    let v = link.vehicle();
+    let m = link.metrics();
+    stop(link).await;
+    let recs = peer.records();
+    let od_rate = rate(&recs, "OBSTACLE_DISTANCE", 0.5, 5.5);
+    assert!((9.0..=11.0).contains(&od_rate), "OBSTACLE_DISTANCE rate under flood {od_rate}");
+    let end = of_type(&recs, "_END");
+    let flood_sent = end.last().unwrap()["flood_sent"].as_u64().unwrap();
+    assert!(flood_sent >= 40_000, "peer sent only {flood_sent} flood frames");
+    assert!(m.garbage_bytes >= 900_000, "{m:?}");
+    assert!(m.bad_crc > 1000 && m.unknown_ids > 1000 && m.foreign_sysid > 1000, "{m:?}");
+    // The foreign autopilot (sysid 42) never took over, and its ATTITUDE was not believed.
+    assert_eq!(v.system_id, 1);
+    assert_eq!(v.attitude.value.roll, 0.1);
+    eprintln!("flood: peer sent {flood_sent} hostile frames; {m:?}");
+}
