@@ -28,7 +28,7 @@ fn signing(accept_unsigned: bool) -> halo_config::Signing {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn signed_both_ways() {
-    let _g = serial();
+    let _g = serial().await;
     let dir = tempfile::tempdir().unwrap();
     let port = free_udp_port();
     let url = format!("udpin:127.0.0.1:{port}");
@@ -53,7 +53,10 @@ async fn signed_both_ways() {
     let recs = peer.records();
     let ours: Vec<_> = recs.iter().filter(|r| r["_compid"] == 196).collect();
     assert!(ours.len() > 10, "halo's messages reached the signing peer");
-    assert!(ours.iter().all(|r| r["_signed"] == true), "every halo message is signed");
+    assert!(
+        ours.iter().all(|r| r["_signed"] == true),
+        "every halo message is signed"
+    );
     let end = of_type(&recs, "_END");
     let end = end.last().expect("peer summary");
     assert!(end["goodsig"].as_u64().unwrap() > 10, "{end}");
@@ -63,11 +66,15 @@ async fn signed_both_ways() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unsigned_sender_is_ignored_when_signing_is_required() {
-    let _g = serial();
+    let _g = serial().await;
     let dir = tempfile::tempdir().unwrap();
     let port = free_udp_port();
     let url = format!("udpout:127.0.0.1:{port}");
-    let peer = start_peer(dir.path(), "unsigned", &["--url", &url, "--duration", "2.5"]);
+    let peer = start_peer(
+        dir.path(),
+        "unsigned",
+        &["--url", &url, "--duration", "2.5"],
+    );
     let mut a = airframe(&format!("udpin:127.0.0.1:{port}"));
     a.link.signing = Some(signing(false));
     let link = Arc::new(Link::start(&a, Arc::new(MonotonicClock)).await.unwrap());
@@ -87,7 +94,7 @@ async fn unsigned_sender_is_ignored_when_signing_is_required() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn udp_peer_lost_and_back() {
-    let _g = serial();
+    let _g = serial().await;
     let dir = tempfile::tempdir().unwrap();
     let port = free_udp_port();
     let url = format!("udpout:127.0.0.1:{port}");
@@ -98,7 +105,10 @@ async fn udp_peer_lost_and_back() {
     wait_alive(&link, Duration::from_secs(10)).await;
     tokio::time::sleep(Duration::from_secs(1)).await;
     first.kill();
-    wait_for("heartbeat timeout", Duration::from_secs(4), || !link.vehicle().alive).await;
+    wait_for("heartbeat timeout", Duration::from_secs(4), || {
+        !link.vehicle().alive
+    })
+    .await;
     assert_eq!(link.metrics().autopilot_timeouts, 1);
     // A new process: new source port; halo must answer it without a restart.
     let second = start_peer(dir.path(), "second", &["--url", &url, "--duration", "3"]);
@@ -107,13 +117,16 @@ async fn udp_peer_lost_and_back() {
     stop(link).await;
     let recs = second.records();
     let od_rate = rate(&recs, "OBSTACLE_DISTANCE", 0.5, 2.5);
-    assert!((9.0..=11.0).contains(&od_rate), "resumed OBSTACLE_DISTANCE rate {od_rate}");
+    assert!(
+        (9.0..=11.0).contains(&od_rate),
+        "resumed OBSTACLE_DISTANCE rate {od_rate}"
+    );
     assert!(!of_type(&recs, "HEARTBEAT").is_empty());
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tcp_peer_closes_and_halo_reconnects() {
-    let _g = serial();
+    let _g = serial().await;
     let dir = tempfile::tempdir().unwrap();
     let port = free_tcp_port();
     let url = format!("tcpin:127.0.0.1:{port}");
@@ -124,7 +137,10 @@ async fn tcp_peer_closes_and_halo_reconnects() {
     wait_alive(&link, Duration::from_secs(10)).await;
     assert!(link.is_connected());
     first.kill();
-    wait_for("disconnect", Duration::from_secs(5), || !link.is_connected()).await;
+    wait_for("disconnect", Duration::from_secs(5), || {
+        !link.is_connected()
+    })
+    .await;
     let second = start_peer(dir.path(), "second", &["--url", &url, "--duration", "3"]);
     wait_for("reconnect", Duration::from_secs(10), || link.is_connected()).await;
     wait_alive(&link, Duration::from_secs(10)).await;
@@ -133,13 +149,16 @@ async fn tcp_peer_closes_and_halo_reconnects() {
     stop(link).await;
     assert!(m.connects >= 2, "{m:?}");
     let recs = second.records();
-    assert!(of_type(&recs, "HEARTBEAT").len() >= 2, "heartbeats after reconnect");
+    assert!(
+        of_type(&recs, "HEARTBEAT").len() >= 2,
+        "heartbeats after reconnect"
+    );
     assert!(of_type(&recs, "OBSTACLE_DISTANCE").len() >= 15);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn flood_and_garbage_do_not_stall_obstacle_distance() {
-    let _g = serial();
+    let _g = serial().await;
     let dir = tempfile::tempdir().unwrap();
     let port = free_udp_port();
     let url = format!("udpout:127.0.0.1:{port}");
@@ -147,25 +166,46 @@ async fn flood_and_garbage_do_not_stall_obstacle_distance() {
         dir.path(),
         "flood",
         &[
-            "--url", &url, "--duration", "6", "--garbage-bytes", "1000000", "--flood-rate", "10000",
+            "--url",
+            &url,
+            "--duration",
+            "6",
+            "--garbage-bytes",
+            "1000000",
+            "--flood-rate",
+            "10000",
         ],
     );
     let a = airframe(&format!("udpin:127.0.0.1:{port}"));
     let link = Arc::new(Link::start(&a, Arc::new(MonotonicClock)).await.unwrap());
     wait_alive(&link, Duration::from_secs(10)).await;
-    drive(link.clone(), Duration::from_secs(6), Duration::from_secs(99)).await;
+    drive(
+        link.clone(),
+        Duration::from_secs(6),
+        Duration::from_secs(99),
+    )
+    .await;
     let peer = finish(peer).await;
     let v = link.vehicle();
     let m = link.metrics();
     stop(link).await;
     let recs = peer.records();
     let od_rate = rate(&recs, "OBSTACLE_DISTANCE", 0.5, 5.5);
-    assert!((9.0..=11.0).contains(&od_rate), "OBSTACLE_DISTANCE rate under flood {od_rate}");
+    assert!(
+        (9.0..=11.0).contains(&od_rate),
+        "OBSTACLE_DISTANCE rate under flood {od_rate}"
+    );
     let end = of_type(&recs, "_END");
     let flood_sent = end.last().unwrap()["flood_sent"].as_u64().unwrap();
-    assert!(flood_sent >= 40_000, "peer sent only {flood_sent} flood frames");
+    assert!(
+        flood_sent >= 40_000,
+        "peer sent only {flood_sent} flood frames"
+    );
     assert!(m.garbage_bytes >= 900_000, "{m:?}");
-    assert!(m.bad_crc > 1000 && m.unknown_ids > 1000 && m.foreign_sysid > 1000, "{m:?}");
+    assert!(
+        m.bad_crc > 1000 && m.unknown_ids > 1000 && m.foreign_sysid > 1000,
+        "{m:?}"
+    );
     // The foreign autopilot (sysid 42) never took over, and its ATTITUDE was not believed.
     assert_eq!(v.system_id, 1);
     assert_eq!(v.attitude.value.roll, 0.1);

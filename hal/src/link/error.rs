@@ -98,12 +98,18 @@ mod tests {
     #[test]
     fn io_errors_map_to_kinds() {
         let e = |k| io::Error::new(k, "x");
-        assert_eq!(ErrorKind::from_io(&e(io::ErrorKind::TimedOut)), ErrorKind::Timeout);
+        assert_eq!(
+            ErrorKind::from_io(&e(io::ErrorKind::TimedOut)),
+            ErrorKind::Timeout
+        );
         assert_eq!(
             ErrorKind::from_io(&e(io::ErrorKind::ConnectionRefused)),
             ErrorKind::Disconnected
         );
-        assert_eq!(ErrorKind::from_io(&e(io::ErrorKind::NotFound)), ErrorKind::NotFound);
+        assert_eq!(
+            ErrorKind::from_io(&e(io::ErrorKind::NotFound)),
+            ErrorKind::NotFound
+        );
         let t = TransportError::Closed { what: "tcp" };
         assert_eq!(t.kind(), ErrorKind::Disconnected);
     }

@@ -7,7 +7,7 @@
 
 use mavlink::dialects::common::MavMessage;
 use mavlink::{
-    calculate_crc, MAVLinkV2MessageRaw, MavHeader, Message, MavlinkVersion, SigningConfig,
+    calculate_crc, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message, SigningConfig,
     SigningData,
 };
 

@@ -50,7 +50,7 @@ fn garbage_bad_crc_and_unknown_ids_are_counted_and_skipped() {
     assert_eq!(got.len(), 1, "only the good frame");
     assert_eq!(d.stats.bad_crc, 1);
     assert_eq!(d.stats.unknown_ids, 1);
-    assert!(d.stats.garbage_bytes >= 4 + 1);
+    assert!(d.stats.garbage_bytes > 4);
 }
 
 #[test]
@@ -107,16 +107,22 @@ fn signed_frames_verify_and_unsigned_ones_are_refused() {
     let mut d = Decoder::new();
     let mut results = Vec::new();
     for f in [&signed, &unsigned, &unsigned_hb] {
-        d.push(f, |raw| results.push(decode(raw, Some(&rx)).map(|(_, m)| m)));
+        d.push(f, |raw| {
+            results.push(decode(raw, Some(&rx)).map(|(_, m)| m))
+        });
     }
     assert_eq!(results[0], Ok(attitude(1)));
     assert_eq!(results[1], Err(Rejected::Signature));
     assert!(results[2].is_ok(), "HEARTBEAT is always accepted unsigned");
     // Replay of the same signed frame: refused (timestamp not newer).
-    d.push(&signed, |raw| assert_eq!(decode(raw, Some(&rx)).err(), Some(Rejected::Signature)));
+    d.push(&signed, |raw| {
+        assert_eq!(decode(raw, Some(&rx)).err(), Some(Rejected::Signature))
+    });
     // Wrong key.
     let fresh = e.encode(1, 1, &attitude(3), Some(&tx)).to_vec();
-    d.push(&fresh, |raw| assert_eq!(decode(raw, Some(&wrong)).err(), Some(Rejected::Signature)));
+    d.push(&fresh, |raw| {
+        assert_eq!(decode(raw, Some(&wrong)).err(), Some(Rejected::Signature))
+    });
     // accept-unsigned lets everything unsigned in.
     let lax = Signer::new(&signing(9, true));
     d.push(&unsigned, |raw| assert!(decode(raw, Some(&lax)).is_ok()));

@@ -78,7 +78,11 @@ mod tests {
     fn inside_envelope_passes() {
         assert_eq!(check(&sp(1.2, -1.5, 0.9, -0.4), &ENV), Ok(()));
         assert_eq!(check(&sp(0.0, 0.0, 0.0, 0.0), &ENV), Ok(()));
-        assert_eq!(check(&sp(2.0, 0.0, -1.0, 0.5), &ENV), Ok(()), "limits inclusive");
+        assert_eq!(
+            check(&sp(2.0, 0.0, -1.0, 0.5), &ENV),
+            Ok(()),
+            "limits inclusive"
+        );
     }
 
     #[test]
@@ -104,7 +108,10 @@ mod tests {
 
     #[test]
     fn vertical_and_yaw_limits() {
-        assert_eq!(check(&sp(0.0, 0.0, -1.01, 0.0), &ENV), Err(Reject::VerticalSpeed));
+        assert_eq!(
+            check(&sp(0.0, 0.0, -1.01, 0.0), &ENV),
+            Err(Reject::VerticalSpeed)
+        );
         assert_eq!(check(&sp(0.0, 0.0, 0.0, 0.51), &ENV), Err(Reject::YawRate));
     }
 

@@ -135,16 +135,15 @@ impl Intake {
                     rx_ns: rx,
                 }
             }
+            // Out-of-range readings say "no ground in view", not a height.
             MavMessage::DISTANCE_SENSOR(d)
-                if d.orientation == MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270 =>
+                if d.orientation == MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270
+                    && (d.min_distance..=d.max_distance).contains(&d.current_distance) =>
             {
-                // Out-of-range readings say "no ground in view", not a height.
-                if d.current_distance >= d.min_distance && d.current_distance <= d.max_distance {
-                    s.rangefinder_m = Stamped {
-                        value: f32::from(d.current_distance) / 100.0,
-                        rx_ns: rx,
-                    };
-                }
+                s.rangefinder_m = Stamped {
+                    value: f32::from(d.current_distance) / 100.0,
+                    rx_ns: rx,
+                };
             }
             MavMessage::ALTITUDE(a) if a.altitude_relative.is_finite() => {
                 s.altitude_relative_m = Stamped {

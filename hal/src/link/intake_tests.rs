@@ -35,8 +35,16 @@ fn follows_the_first_autopilot_and_decodes_px4_mode() {
         autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
         ..HEARTBEAT_DATA::DEFAULT
     });
-    assert_eq!(i.handle(&header(255, 190), &gcs, S), None, "a GCS is not followed");
-    let ev = i.handle(&header(1, 1), &hb(MavAutopilot::MAV_AUTOPILOT_PX4, px4_custom_mode(6, 0), true), S);
+    assert_eq!(
+        i.handle(&header(255, 190), &gcs, S),
+        None,
+        "a GCS is not followed"
+    );
+    let ev = i.handle(
+        &header(1, 1),
+        &hb(MavAutopilot::MAV_AUTOPILOT_PX4, px4_custom_mode(6, 0), true),
+        S,
+    );
     assert_eq!(
         ev,
         Some(Event::AutopilotFound {
@@ -50,8 +58,16 @@ fn follows_the_first_autopilot_and_decodes_px4_mode() {
     assert_eq!(v.mode_name(), "OFFBOARD");
     assert!(v.accepts_setpoints());
     // A second autopilot is counted and ignored.
-    i.handle(&header(42, 1), &hb(MavAutopilot::MAV_AUTOPILOT_PX4, 0, false), S);
-    i.handle(&header(42, 1), &MavMessage::ATTITUDE(ATTITUDE_DATA::DEFAULT), S);
+    i.handle(
+        &header(42, 1),
+        &hb(MavAutopilot::MAV_AUTOPILOT_PX4, 0, false),
+        S,
+    );
+    i.handle(
+        &header(42, 1),
+        &MavMessage::ATTITUDE(ATTITUDE_DATA::DEFAULT),
+        S,
+    );
     assert_eq!(i.stats.foreign_sysid, 2);
     assert_eq!(i.snapshot().system_id, 1);
 }
@@ -60,9 +76,17 @@ fn follows_the_first_autopilot_and_decodes_px4_mode() {
 fn state_messages_are_stamped() {
     let mut i = Intake::new(Some(7), 196, 3 * S);
     // Not the configured system id: never followed.
-    i.handle(&header(1, 1), &hb(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, 4, false), S);
+    i.handle(
+        &header(1, 1),
+        &hb(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, 4, false),
+        S,
+    );
     assert_eq!(i.snapshot().system_id, 0);
-    i.handle(&header(7, 1), &hb(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, 4, false), S);
+    i.handle(
+        &header(7, 1),
+        &hb(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, 4, false),
+        S,
+    );
     assert_eq!(i.snapshot().mode_name(), "GUIDED");
     let att = ATTITUDE_DATA {
         roll: 0.1,
@@ -84,7 +108,11 @@ fn state_messages_are_stamped() {
         orientation: MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270,
         ..DISTANCE_SENSOR_DATA::DEFAULT
     };
-    i.handle(&header(7, 1), &MavMessage::DISTANCE_SENSOR(rng.clone()), 3 * S);
+    i.handle(
+        &header(7, 1),
+        &MavMessage::DISTANCE_SENSOR(rng.clone()),
+        3 * S,
+    );
     let forward = DISTANCE_SENSOR_DATA {
         orientation: MavSensorOrientation::MAV_SENSOR_ROTATION_NONE,
         current_distance: 99,
@@ -96,25 +124,44 @@ fn state_messages_are_stamped() {
     assert_eq!(v.attitude.rx_ns, 2 * S);
     assert_eq!(v.local_position.value.z, -3.0);
     assert_eq!(v.local_position.age_ns(4 * S), Some(S));
-    assert_eq!(v.altitude_above_ground(3 * S, S).map(|a| a.0), Some(2.5), "downward only");
+    assert_eq!(
+        v.altitude_above_ground(3 * S, S).map(|a| a.0),
+        Some(2.5),
+        "downward only"
+    );
 }
 
 #[test]
 fn heartbeat_timeout_frees_the_lock() {
     let mut i = Intake::new(None, 196, 3 * S);
-    i.handle(&header(1, 1), &hb(MavAutopilot::MAV_AUTOPILOT_PX4, 0, false), S);
+    i.handle(
+        &header(1, 1),
+        &hb(MavAutopilot::MAV_AUTOPILOT_PX4, 0, false),
+        S,
+    );
     assert!(!i.check_timeout(3 * S));
     assert!(i.check_timeout(5 * S));
     assert!(!i.snapshot().alive);
     assert!(!i.check_timeout(6 * S), "reported once");
-    let ev = i.handle(&header(2, 1), &hb(MavAutopilot::MAV_AUTOPILOT_PX4, 0, false), 6 * S);
-    assert!(matches!(ev, Some(Event::AutopilotFound { system_id: 2, .. })));
+    let ev = i.handle(
+        &header(2, 1),
+        &hb(MavAutopilot::MAV_AUTOPILOT_PX4, 0, false),
+        6 * S,
+    );
+    assert!(matches!(
+        ev,
+        Some(Event::AutopilotFound { system_id: 2, .. })
+    ));
 }
 
 #[test]
 fn acks_for_us_become_events() {
     let mut i = Intake::new(None, 196, 3 * S);
-    i.handle(&header(1, 1), &hb(MavAutopilot::MAV_AUTOPILOT_PX4, 0, false), S);
+    i.handle(
+        &header(1, 1),
+        &hb(MavAutopilot::MAV_AUTOPILOT_PX4, 0, false),
+        S,
+    );
     let ack = |comp| {
         MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
             command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -147,7 +194,16 @@ fn parser_goes_from_bytes_to_state() {
     let mut p = Parser::new(&cfg);
     let mut e = Encoder::new();
     let mut bytes = vec![1, 2, 3];
-    bytes.extend(e.encode(1, 1, &hb(MavAutopilot::MAV_AUTOPILOT_PX4, px4_custom_mode(3, 0), false), None));
+    bytes.extend(e.encode(
+        1,
+        1,
+        &hb(
+            MavAutopilot::MAV_AUTOPILOT_PX4,
+            px4_custom_mode(3, 0),
+            false,
+        ),
+        None,
+    ));
     assert_eq!(p.feed(&bytes, S), 1);
     assert_eq!(p.vehicle().mode_name(), "POSCTL");
     assert_eq!(p.decoder.stats.garbage_bytes, 3);

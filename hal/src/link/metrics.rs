@@ -71,7 +71,8 @@ impl Counters {
     }
     pub fn latency(&self, us: u64) {
         self.obstacle_latency_us.store(us, Ordering::Relaxed);
-        self.obstacle_latency_max_us.fetch_max(us, Ordering::Relaxed);
+        self.obstacle_latency_max_us
+            .fetch_max(us, Ordering::Relaxed);
     }
 }
 

@@ -149,13 +149,25 @@ mod tests {
 
     #[test]
     fn setpoints_only_in_offboard_or_guided() {
-        assert!(accepts_setpoints(Autopilot::Px4, true, px4_custom_mode(6, 0)));
-        assert!(!accepts_setpoints(Autopilot::Px4, true, px4_custom_mode(3, 0)));
+        assert!(accepts_setpoints(
+            Autopilot::Px4,
+            true,
+            px4_custom_mode(6, 0)
+        ));
+        assert!(!accepts_setpoints(
+            Autopilot::Px4,
+            true,
+            px4_custom_mode(3, 0)
+        ));
         assert!(accepts_setpoints(Autopilot::ArduPilot, true, 4));
         assert!(!accepts_setpoints(Autopilot::ArduPilot, true, 5));
         // Copter GUIDED's number means nothing on PX4, and vice versa.
         assert!(!accepts_setpoints(Autopilot::Px4, true, 4));
-        assert!(!accepts_setpoints(Autopilot::ArduPilot, true, px4_custom_mode(6, 0)));
+        assert!(!accepts_setpoints(
+            Autopilot::ArduPilot,
+            true,
+            px4_custom_mode(6, 0)
+        ));
         assert!(!accepts_setpoints(Autopilot::Other, true, 4));
         assert!(!accepts_setpoints(Autopilot::ArduPilot, false, 4));
     }

@@ -92,8 +92,7 @@ impl Streams {
 
     /// A COMMAND_ACK arrived. Returns true when it answered our request.
     pub fn on_ack(&mut self, command: u16, result: u8) -> bool {
-        if command != CMD_SET_MESSAGE_INTERVAL || self.current >= WANTED.len() || self.tries == 0
-        {
+        if command != CMD_SET_MESSAGE_INTERVAL || self.current >= WANTED.len() || self.tries == 0 {
             return false;
         }
         self.outcome[self.current] = match result {

@@ -68,7 +68,11 @@ impl SysInfo {
             temps_c: [i8::MAX; MAX_TEMPS],
         };
         if let Some(text) = read_into("/proc/uptime", &mut buf) {
-            if let Some(secs) = text.split_whitespace().next().and_then(|s| s.parse::<f64>().ok()) {
+            if let Some(secs) = text
+                .split_whitespace()
+                .next()
+                .and_then(|s| s.parse::<f64>().ok())
+            {
                 v.uptime_ms = (secs * 1000.0).min(f64::from(u32::MAX)) as u32;
             }
         }
@@ -84,7 +88,8 @@ impl SysInfo {
         }
         for (i, p) in self.thermal.iter().enumerate() {
             let mut small = [0u8; 32];
-            if let Some(milli) = read_into(p, &mut small).and_then(|t| t.trim().parse::<i64>().ok()) {
+            if let Some(milli) = read_into(p, &mut small).and_then(|t| t.trim().parse::<i64>().ok())
+            {
                 v.temps_c[i] = (milli / 1000).clamp(-128, 126) as i8;
             }
         }
@@ -123,7 +128,7 @@ impl SysInfo {
     }
 }
 
-fn read_into<'a, P: AsRef<std::path::Path>>(path: P, buf: &'a mut [u8]) -> Option<&'a str> {
+fn read_into<P: AsRef<std::path::Path>>(path: P, buf: &mut [u8]) -> Option<&str> {
     let mut f = std::fs::File::open(path).ok()?;
     let mut n = 0;
     while n < buf.len() {
@@ -159,7 +164,11 @@ fn cpu_times(fields: &str) -> Option<CpuTimes> {
 
 /// (MemTotal, MemAvailable) in KiB.
 fn meminfo(text: &str) -> (Option<u64>, Option<u64>) {
-    let kib = |l: &str| l.split_whitespace().nth(1).and_then(|s| s.parse::<u64>().ok());
+    let kib = |l: &str| {
+        l.split_whitespace()
+            .nth(1)
+            .and_then(|s| s.parse::<u64>().ok())
+    };
     let mut total = None;
     let mut avail = None;
     for l in text.lines() {
@@ -191,8 +200,14 @@ mod tests {
             prev: [CpuTimes::default(); MAX_CORES + 1],
         };
         let mut v = s.read();
-        s.cpu("cpu  100 0 0 900 0 0 0 0\ncpu0 100 0 0 900 0 0 0 0\n", &mut v);
-        s.cpu("cpu  150 0 0 950 0 0 0 0\ncpu0 200 0 0 900 0 0 0 0\n", &mut v);
+        s.cpu(
+            "cpu  100 0 0 900 0 0 0 0\ncpu0 100 0 0 900 0 0 0 0\n",
+            &mut v,
+        );
+        s.cpu(
+            "cpu  150 0 0 950 0 0 0 0\ncpu0 200 0 0 900 0 0 0 0\n",
+            &mut v,
+        );
         assert_eq!(v.cpu_combined, 50);
         assert_eq!(v.cpu_cores[0], 100);
     }

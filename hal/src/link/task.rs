@@ -58,7 +58,10 @@ impl TaskConfig {
             component_id: a.link.component_id,
             heartbeat: period(a.link.heartbeat_hz, "link.heartbeat-hz out of range")?,
             obstacle: period(a.link.obstacle_hz, "link.obstacle-hz out of range")?,
-            setpoint: period(a.avoidance.setpoint_hz, "avoidance.setpoint-hz out of range")?,
+            setpoint: period(
+                a.avoidance.setpoint_hz,
+                "avoidance.setpoint-hz out of range",
+            )?,
             offboard: a.avoidance.offboard,
             setpoint_frame: a.avoidance.setpoint_frame,
             stale_after_ns: u64::from(a.avoidance.stale_after_ms) * 1_000_000,
@@ -131,7 +134,9 @@ pub(crate) async fn run(
                 core.shared.connected.store(false, Ordering::Release);
                 match r {
                     Ok(()) => return,
-                    Err(e) => tracing::warn!(error = %e, kind = ?e.kind(), "link lost; reconnecting"),
+                    Err(e) => {
+                        tracing::warn!(error = %e, kind = ?e.kind(), "link lost; reconnecting")
+                    }
                 }
                 if core.now().saturating_sub(started) > STABLE_SESSION_NS {
                     backoff = core.cfg.backoff_min;
@@ -252,11 +257,12 @@ impl Core {
                 Counters::bump(&c.received);
                 match intake.handle(&h, &m, now) {
                     Some(Event::AutopilotFound { .. }) => found = true,
-                    Some(Event::CommandAck { command, result }) => {
-                        if streams.on_ack(command, result) && result == 0 {
-                            Counters::bump(&c.intervals_confirmed);
-                        }
+                    Some(Event::CommandAck { command, result })
+                        if streams.on_ack(command, result) && result == 0 =>
+                    {
+                        Counters::bump(&c.intervals_confirmed);
                     }
+                    Some(Event::CommandAck { .. }) => {}
                     None => {}
                 }
                 let v = intake.snapshot();
@@ -337,7 +343,12 @@ impl Core {
             return Ok(());
         }
         let ms = u32::try_from(now / 1_000_000).unwrap_or(u32::MAX);
-        let msg = outgoing::setpoint(&sp, self.cfg.setpoint_frame, (v.system_id, v.component_id), ms);
+        let msg = outgoing::setpoint(
+            &sp,
+            self.cfg.setpoint_frame,
+            (v.system_id, v.component_id),
+            ms,
+        );
         self.send(t, &msg).await?;
         Counters::bump(&self.shared.counters.setpoints_sent);
         Ok(())
@@ -358,7 +369,8 @@ impl Core {
             self.health_seen = version;
             self.last_statustext_ns = now;
             let h = self.shared.health.load();
-            self.send(t, &outgoing::statustext(h.status, h.reason())).await?;
+            self.send(t, &outgoing::statustext(h.status, h.reason()))
+                .await?;
             // Tell the autopilot at once rather than at the next heartbeat tick.
             self.send(t, &outgoing::heartbeat(h.status)).await?;
             Counters::bump(&self.shared.counters.statustext_sent);

@@ -58,19 +58,23 @@ impl Transport {
                         what: "tcp",
                         source: std::io::ErrorKind::TimedOut.into(),
                     })?
-                    .map_err(|source| TransportError::Open { what: "tcp", source })?;
+                    .map_err(|source| TransportError::Open {
+                        what: "tcp",
+                        source,
+                    })?;
                 // Small frames at high rate: latency over batching.
                 let _ = s.set_nodelay(true);
                 Ok(Self::Tcp(s))
             }
             LinkAddress::Serial { path, baud } => {
                 let path = path.to_string_lossy();
-                let port = SerialStream::open(&tokio_serial::new(path.as_ref(), *baud)).map_err(
-                    |e| TransportError::Open {
-                        what: "serial",
-                        source: e.into(),
-                    },
-                )?;
+                let port =
+                    SerialStream::open(&tokio_serial::new(path.as_ref(), *baud)).map_err(|e| {
+                        TransportError::Open {
+                            what: "serial",
+                            source: e.into(),
+                        }
+                    })?;
                 Ok(Self::Serial(port))
             }
             LinkAddress::UdpIn(_) | LinkAddress::UdpOut(_) => Err(TransportError::Open {

@@ -91,7 +91,8 @@ impl VehicleSnapshot {
     }
     /// Alive and in OFFBOARD (PX4) / GUIDED (ArduPilot).
     pub fn accepts_setpoints(&self) -> bool {
-        self.alive && mode::accepts_setpoints(self.autopilot, self.base_mode & 1 != 0, self.custom_mode)
+        self.alive
+            && mode::accepts_setpoints(self.autopilot, self.base_mode & 1 != 0, self.custom_mode)
     }
     /// Height above ground from the best source younger than `max_age_ns`.
     pub fn altitude_above_ground(&self, now_ns: u64, max_age_ns: u64) -> Option<(f32, AglSource)> {
@@ -166,7 +167,14 @@ impl Words<VEHICLE_WORDS> for VehicleSnapshot {
                 rx_ns: w[6],
             },
             local_position: Stamped {
-                value: LocalPosition { x, y, z, vx, vy, vz },
+                value: LocalPosition {
+                    x,
+                    y,
+                    z,
+                    vx,
+                    vy,
+                    vz,
+                },
                 rx_ns: w[10],
             },
             rangefinder_m: Stamped {
@@ -223,9 +231,18 @@ mod tests {
                 },
                 rx_ns: 13,
             },
-            rangefinder_m: Stamped { value: 2.5, rx_ns: 14 },
-            altitude_relative_m: Stamped { value: 3.5, rx_ns: 15 },
-            global_relative_m: Stamped { value: 4.5, rx_ns: 16 },
+            rangefinder_m: Stamped {
+                value: 2.5,
+                rx_ns: 14,
+            },
+            altitude_relative_m: Stamped {
+                value: 3.5,
+                rx_ns: 15,
+            },
+            global_relative_m: Stamped {
+                value: 4.5,
+                rx_ns: 16,
+            },
         };
         assert_eq!(VehicleSnapshot::from_words(&s.to_words()), s);
         assert_eq!(s.mode_name(), "GUIDED");
@@ -236,14 +253,23 @@ mod tests {
     fn agl_prefers_fresh_rangefinder_then_falls_back() {
         let mut s = VehicleSnapshot::default();
         assert_eq!(s.altitude_above_ground(100, 10), None);
-        s.global_relative_m = Stamped { value: 9.0, rx_ns: 95 };
-        s.rangefinder_m = Stamped { value: 2.0, rx_ns: 50 };
+        s.global_relative_m = Stamped {
+            value: 9.0,
+            rx_ns: 95,
+        };
+        s.rangefinder_m = Stamped {
+            value: 2.0,
+            rx_ns: 50,
+        };
         assert_eq!(
             s.altitude_above_ground(100, 10),
             Some((9.0, AglSource::GlobalPosition)),
             "rangefinder is stale"
         );
         s.rangefinder_m.rx_ns = 99;
-        assert_eq!(s.altitude_above_ground(100, 10), Some((2.0, AglSource::Rangefinder)));
+        assert_eq!(
+            s.altitude_above_ground(100, 10),
+            Some((2.0, AglSource::Rangefinder))
+        );
     }
 }

@@ -7,18 +7,22 @@ use halo_hal::link::{LinkHandle, ObstacleMap, SystemStatus, VelocitySetpoint};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Peer tests measure rates: run them one at a time so they do not starve each other.
-static SERIAL: Mutex<()> = Mutex::new(());
+/// (An async mutex: the guard is held across awaits, and tests run on separate runtimes.)
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
-pub fn serial() -> MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+pub async fn serial() -> tokio::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().await
 }
 
 pub fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 /// `$HALO_PYTHON`, else `<workspace>/.venv/bin/python`; a missing one fails the test.
@@ -229,7 +233,11 @@ pub fn start_peer(dir: &Path, name: &str, args: &[&str]) -> Peer {
 pub async fn wait_alive(link: &LinkHandle, limit: Duration) {
     let t0 = Instant::now();
     while !link.vehicle().alive {
-        assert!(t0.elapsed() < limit, "autopilot never seen; metrics {:?}", link.metrics());
+        assert!(
+            t0.elapsed() < limit,
+            "autopilot never seen; metrics {:?}",
+            link.metrics()
+        );
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
@@ -247,7 +255,11 @@ pub async fn stop(link: Arc<LinkHandle>) {
     let link = Arc::try_unwrap(link).expect("driver still holds the link");
     let t0 = Instant::now();
     link.shutdown().await;
-    assert!(t0.elapsed() < Duration::from_millis(300), "shutdown took {:?}", t0.elapsed());
+    assert!(
+        t0.elapsed() < Duration::from_millis(300),
+        "shutdown took {:?}",
+        t0.elapsed()
+    );
 }
 
 /// One-second-apart snapshots are enough to watch state change in these tests.
