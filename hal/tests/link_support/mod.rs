@@ -2,6 +2,8 @@
 //! autopilot as a child process, read what it logged, build an airframe.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, dead_code)]
 
+pub mod flight;
+
 use halo_hal::clock::MonotonicClock;
 use halo_hal::link::{LinkHandle, ObstacleMap, SystemStatus, VelocitySetpoint};
 use serde_json::Value;
@@ -268,5 +270,20 @@ pub async fn wait_for(what: &str, limit: Duration, mut cond: impl FnMut() -> boo
     while !cond() {
         assert!(t0.elapsed() < limit, "timed out waiting for {what}");
         tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// Another process (a router) has bound this UDP port.
+pub fn udp_port_taken(port: u16) -> bool {
+    std::net::UdpSocket::bind(("127.0.0.1", port)).is_err()
+}
+
+/// A child process other than the fake autopilot (a router); killed when dropped.
+pub struct Proc(pub Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
     }
 }
