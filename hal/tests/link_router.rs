@@ -79,3 +79,53 @@ async fn px4_through_mavproxy() {
         "ACKs came back through the router: {m:?}"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mavsdk_decodes_heartbeat_and_obstacle_distance() {
+    let _g = serial().await;
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_udp_port();
+    let url = format!("udpin://127.0.0.1:{port}");
+    let observer = wait_started(Peer::script(
+        dir.path(),
+        "mavsdk",
+        "mavsdk_observer.py",
+        &["--url", &url, "--duration", "6"],
+    ));
+    let mut a = airframe(&format!("udpout:127.0.0.1:{port}"));
+    a.link.heartbeat_hz = 2.0;
+    let link = Arc::new(Link::start(&a, Arc::new(MonotonicClock)).await.unwrap());
+    drive(link.clone(), Duration::from_secs(6), Duration::from_secs(3)).await;
+    let observer = finish(observer).await;
+    stop(link).await;
+    let recs = observer.records();
+    assert!(
+        of_type(&recs, "_NO_SYSTEM").is_empty(),
+        "MAVSDK never saw halo"
+    );
+    let hbs = of_type(&recs, "HEARTBEAT");
+    assert!(hbs.len() >= 8, "{} heartbeats", hbs.len());
+    for h in &hbs {
+        assert_heartbeat_fields(h, 1);
+    }
+    let obs = of_type(&recs, "OBSTACLE_DISTANCE");
+    let fresh: Vec<_> = obs
+        .iter()
+        .filter(|r| (1.5..5.0).contains(&r["t"].as_f64().unwrap()))
+        .collect();
+    assert!(fresh.len() > 25, "{} fresh OBSTACLE_DISTANCE", fresh.len());
+    for r in fresh {
+        assert_obstacle_fields(r, true);
+    }
+    let od_rate = rate(&recs, "OBSTACLE_DISTANCE", 1.5, 5.5);
+    assert!(
+        (9.0..=11.0).contains(&od_rate),
+        "OBSTACLE_DISTANCE rate {od_rate}"
+    );
+    assert!(!of_type(&recs, "ONBOARD_COMPUTER_STATUS").is_empty());
+    let texts = of_type(&recs, "STATUSTEXT");
+    assert!(
+        texts.iter().any(|t| t["severity"] == 2),
+        "CRITICAL statustext: {texts:?}"
+    );
+}

@@ -68,14 +68,20 @@ pub struct Peer {
 
 impl Peer {
     pub fn start(dir: &Path, name: &str, args: &[&str]) -> Peer {
+        Self::script(dir, name, "fake_autopilot.py", args)
+    }
+
+    /// Any script from tests/peers that takes `--log FILE`.
+    pub fn script(dir: &Path, name: &str, script: &str, args: &[&str]) -> Peer {
         let log = dir.join(format!("{name}.jsonl"));
-        let script = workspace().join("tests/peers/fake_autopilot.py");
+        let script = workspace().join("tests/peers").join(script);
         let child = Command::new(python())
             .arg(script)
             .args(args)
             .arg("--log")
             .arg(&log)
             .env("MAVLINK20", "1")
+            .stdout(std::process::Stdio::null())
             .spawn()
             .expect("start the fake autopilot");
         Peer { child, log }
@@ -223,7 +229,11 @@ pub const PEER_LIMIT: Duration = Duration::from_secs(30);
 
 /// Start the peer and wait until it has opened its socket (its log exists).
 pub fn start_peer(dir: &Path, name: &str, args: &[&str]) -> Peer {
-    let p = Peer::start(dir, name, args);
+    wait_started(Peer::start(dir, name, args))
+}
+
+/// Wait until a started peer has opened its socket (its log exists).
+pub fn wait_started(p: Peer) -> Peer {
     let t0 = Instant::now();
     while !p.log.exists() {
         assert!(t0.elapsed() < Duration::from_secs(20), "peer never started");
