@@ -211,3 +211,62 @@ async fn flood_and_garbage_do_not_stall_obstacle_distance() {
     assert_eq!(v.attitude.value.roll, 0.1);
     eprintln!("flood: peer sent {flood_sent} hostile frames; {m:?}");
 }
+
+/// Point `link` at the slave side of the pty the peer made (as udev would a stable name).
+fn relink(link: &std::path::Path, pty_file: &std::path::Path) {
+    let tty = std::fs::read_to_string(pty_file).unwrap();
+    let tmp = link.with_extension("tmp");
+    let _ = std::fs::remove_file(&tmp);
+    std::os::unix::fs::symlink(tty.trim(), &tmp).unwrap();
+    std::fs::rename(&tmp, link).unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serial_device_lost_and_back() {
+    let _g = serial().await;
+    let dir = tempfile::tempdir().unwrap();
+    let dev = dir.path().join("ttyAUTOPILOT");
+    let pty1 = dir.path().join("pty1");
+    let url1 = format!("pty:{}", pty1.display());
+    let mut first = start_peer(dir.path(), "serial1", &["--url", &url1, "--duration", "20"]);
+    relink(&dev, &pty1);
+    let mut a = airframe(&format!("serial:{}:921600", dev.display()));
+    a.link.heartbeat_timeout_ms = 1500;
+    let link = Arc::new(Link::start(&a, Arc::new(MonotonicClock)).await.unwrap());
+    wait_alive(&link, Duration::from_secs(10)).await;
+    assert!(link.is_connected());
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    // The device goes away (USB unplugged, driver reset): its pty disappears.
+    first.kill();
+    wait_for("serial loss", Duration::from_secs(5), || {
+        !link.is_connected()
+    })
+    .await;
+    // Reopening fails while it is gone; the task keeps trying.
+    tokio::time::sleep(Duration::from_millis(700)).await;
+    assert!(!link.is_connected());
+    // It comes back under the same name.
+    let pty2 = dir.path().join("pty2");
+    let url2 = format!("pty:{}", pty2.display());
+    let second = start_peer(dir.path(), "serial2", &["--url", &url2, "--duration", "3"]);
+    relink(&dev, &pty2);
+    wait_for("serial reconnect", Duration::from_secs(10), || {
+        link.is_connected()
+    })
+    .await;
+    wait_alive(&link, Duration::from_secs(10)).await;
+    let second = finish(second).await;
+    let m = link.metrics();
+    stop(link).await;
+    assert_eq!(m.connects, 2, "{m:?}");
+    for (name, recs) in [("first", first.records()), ("second", second.records())] {
+        assert!(
+            !of_type(&recs, "HEARTBEAT").is_empty(),
+            "{name}: heartbeat over serial"
+        );
+        assert!(
+            of_type(&recs, "OBSTACLE_DISTANCE").len() >= 8,
+            "{name}: OBSTACLE_DISTANCE"
+        );
+    }
+}

@@ -15,6 +15,7 @@ import select
 import struct
 import sys
 import time
+import tty
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
@@ -33,6 +34,42 @@ def custom_mode(flavour, name):
         main, sub = PX4_MODES[name]
         return (main << 16) | (sub << 24)
     return COPTER_MODES[name]
+
+
+class PtyLink(mavutil.mavfile):
+    """The master side of a pseudo-terminal: halo opens the slave as its serial port."""
+
+    def __init__(self, master_fd, sysid):
+        os.set_blocking(master_fd, False)
+        mavutil.mavfile.__init__(self, master_fd, "pty", source_system=sysid, source_component=1)
+
+    def recv(self, n=None):
+        try:
+            return os.read(self.fd, n or 512)
+        except (BlockingIOError, OSError):
+            return b""
+
+    def write(self, buf):
+        try:
+            os.write(self.fd, buf)
+        except (BlockingIOError, OSError):
+            pass
+
+
+def open_link(url, sysid, log_path):
+    if url.startswith("pty:"):
+        # pty:FILE — make a pseudo-terminal and write its slave path to FILE.
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        path = os.ttyname(slave)
+        with open(url[4:] + ".tmp", "w") as f:
+            f.write(path)
+        os.rename(url[4:] + ".tmp", url[4:])
+        conn = PtyLink(master, sysid)
+        conn._slave = slave  # keep it open so the master does not see a hangup
+        return conn
+    return mavutil.mavlink_connection(url, source_system=sysid, source_component=1,
+                                      dialect="common")
 
 
 def parse_schedule(text):
@@ -87,8 +124,7 @@ def main():
     ap.add_argument("--flood-rate", type=float, default=0.0, help="hostile frames per second")
     args = ap.parse_args()
 
-    conn = mavutil.mavlink_connection(args.url, source_system=args.sysid, source_component=1,
-                                      dialect="common")
+    conn = open_link(args.url, args.sysid, args.log)
     if args.sign_key:
         key = bytes.fromhex(args.sign_key)
         conn.setup_signing(key, sign_outgoing=not args.no_sign_outgoing,
