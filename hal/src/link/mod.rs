@@ -11,6 +11,7 @@ pub mod gate;
 pub mod intake;
 pub mod metrics;
 pub mod mode;
+mod notice;
 pub mod outgoing;
 pub mod seqlock;
 pub mod streams;

@@ -189,6 +189,48 @@ mod tests {
     }
 
     #[test]
+    fn setpoint_carries_frame_target_and_velocity() {
+        let sp = VelocitySetpoint {
+            vx: 1.0,
+            vy: -0.5,
+            vz: 0.2,
+            yaw_rate: 0.1,
+            stamp_ns: 1,
+        };
+        for (frame, want) in [
+            (SetpointFrame::LocalNed, 1u32),
+            (SetpointFrame::BodyNed, 8u32),
+        ] {
+            let MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) = setpoint(&sp, frame, (7, 1), 42)
+            else {
+                panic!("wrong message")
+            };
+            assert_eq!(m.coordinate_frame as u32, want);
+            assert_eq!(
+                (m.target_system, m.target_component, m.time_boot_ms),
+                (7, 1, 42)
+            );
+            assert_eq!((m.vx, m.vy, m.vz, m.yaw_rate), (1.0, -0.5, 0.2, 0.1));
+        }
+    }
+
+    #[test]
+    fn heartbeat_follows_health() {
+        for (st, want) in [
+            (SystemStatus::Boot, MavState::MAV_STATE_BOOT),
+            (SystemStatus::Active, MavState::MAV_STATE_ACTIVE),
+            (SystemStatus::Critical, MavState::MAV_STATE_CRITICAL),
+        ] {
+            let MavMessage::HEARTBEAT(h) = heartbeat(st) else {
+                panic!("wrong message")
+            };
+            assert_eq!(h.system_status, want);
+            assert_eq!(h.mavtype, MavType::MAV_TYPE_ONBOARD_CONTROLLER);
+            assert_eq!(h.autopilot, MavAutopilot::MAV_AUTOPILOT_INVALID);
+        }
+    }
+
+    #[test]
     fn statustext_is_cut_to_50() {
         let MavMessage::STATUSTEXT(t) = statustext(SystemStatus::Critical, &"x".repeat(80)) else {
             panic!("wrong message")

@@ -6,6 +6,7 @@ use super::error::{LinkError, TransportError};
 use super::frame::{self, Decoder, Encoder, Rejected, Signer};
 use super::intake::{Event, Intake};
 use super::metrics::{Counters, LogLimit};
+use super::notice::HealthNotice;
 use super::outgoing;
 use super::streams::Streams;
 use super::sysinfo::SysInfo;
@@ -83,8 +84,7 @@ struct Core {
     encoder: Encoder,
     signer: Option<Signer>,
     sysinfo: SysInfo,
-    health_seen: u64,
-    last_statustext_ns: u64,
+    health_notice: HealthNotice,
     bad_input_log: LogLimit,
     send_err_log: LogLimit,
     reported_bad: u64,
@@ -105,8 +105,7 @@ pub(crate) async fn run(
         encoder: Encoder::new(),
         signer,
         sysinfo: SysInfo::new(),
-        health_seen: 0,
-        last_statustext_ns: 0,
+        health_notice: HealthNotice::new(STATUSTEXT_MIN_GAP_NS),
         bad_input_log: LogLimit::new(LOG_GAP_NS),
         send_err_log: LogLimit::new(LOG_GAP_NS),
         reported_bad: 0,
@@ -362,12 +361,7 @@ impl Core {
             self.shared.vehicle.store(&self.intake.snapshot());
         }
         // Health changes coalesce: at most one STATUSTEXT per second, carrying the latest.
-        let version = self.shared.health.version();
-        if version != self.health_seen
-            && now.saturating_sub(self.last_statustext_ns) >= STATUSTEXT_MIN_GAP_NS
-        {
-            self.health_seen = version;
-            self.last_statustext_ns = now;
+        if self.health_notice.due(self.shared.health.version(), now) {
             let h = self.shared.health.load();
             self.send(t, &outgoing::statustext(h.status, h.reason()))
                 .await?;
