@@ -141,7 +141,8 @@ async fn tcp_peer_closes_and_halo_reconnects() {
         !link.is_connected()
     })
     .await;
-    let second = start_peer(dir.path(), "second", &["--url", &url, "--duration", "3"]);
+    // Long enough to outlast a reconnect backoff that grew while nobody listened.
+    let second = start_peer(dir.path(), "second", &["--url", &url, "--duration", "7"]);
     wait_for("reconnect", Duration::from_secs(10), || link.is_connected()).await;
     wait_alive(&link, Duration::from_secs(10)).await;
     let second = finish(second).await;
@@ -169,7 +170,7 @@ async fn flood_and_garbage_do_not_stall_obstacle_distance() {
             "--url",
             &url,
             "--duration",
-            "6",
+            "7",
             "--garbage-bytes",
             "1000000",
             "--flood-rate",
@@ -190,15 +191,21 @@ async fn flood_and_garbage_do_not_stall_obstacle_distance() {
     let m = link.metrics();
     stop(link).await;
     let recs = peer.records();
-    let od_rate = rate(&recs, "OBSTACLE_DISTANCE", 0.5, 5.5);
+    // The abuse runs from 1 s to the end.
+    let od_rate = rate(&recs, "OBSTACLE_DISTANCE", 1.0, 6.5);
     assert!(
         (9.0..=11.0).contains(&od_rate),
         "OBSTACLE_DISTANCE rate under flood {od_rate}"
     );
     let end = of_type(&recs, "_END");
     let flood_sent = end.last().unwrap()["flood_sent"].as_u64().unwrap();
+    assert_eq!(
+        end.last().unwrap()["garbage_sent"],
+        1_000_000,
+        "1 MB of random bytes"
+    );
     assert!(
-        flood_sent >= 40_000,
+        flood_sent >= 55_000,
         "peer sent only {flood_sent} flood frames"
     );
     assert!(m.garbage_bytes >= 900_000, "{m:?}");

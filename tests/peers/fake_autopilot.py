@@ -122,6 +122,8 @@ def main():
     ap.add_argument("--drop-first-interval-request", action="store_true")
     ap.add_argument("--garbage-bytes", type=int, default=0)
     ap.add_argument("--flood-rate", type=float, default=0.0, help="hostile frames per second")
+    ap.add_argument("--abuse-after", type=float, default=1.0,
+                    help="seconds of clean traffic first, so the real autopilot is followed")
     args = ap.parse_args()
 
     conn = open_link(args.url, args.sysid, args.log)
@@ -134,11 +136,12 @@ def main():
     autopilot = mavlink.MAV_AUTOPILOT_PX4 if args.flavour == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     flood = flood_frames(512, 1) if args.flood_rate > 0 else []
     garbage_left = args.garbage_bytes
+    garbage_sent = 0
     rnd = random.Random(2)
     seen_requests = set()
 
     t0 = time.monotonic()
-    nxt = {"hb": 0.0, "att": 0.0, "pos": 0.0, "rng": 0.0, "gpi": 0.0, "abuse": 0.0}
+    nxt = {"hb": 0.0, "att": 0.0, "pos": 0.0, "rng": 0.0, "gpi": 0.0, "abuse": args.abuse_after}
     periods = {"hb": 1.0 / args.hb_hz, "att": 0.05, "pos": 0.1, "rng": 0.1, "gpi": 0.2, "abuse": 0.01}
     mode_name = schedule[0][1]
     flood_i = 0
@@ -184,15 +187,23 @@ def main():
                 boot_ms, 473977420, 85455940, 491000, 3000, 50, 0, -10, 9000))
         if (args.flood_rate > 0 or garbage_left > 0) and now >= nxt["abuse"]:
             nxt["abuse"] += periods["abuse"]
-            for _ in range(int(args.flood_rate * periods["abuse"])):
-                conn.write(flood[flood_i % len(flood)])
-                flood_i += 1
+            # Ten frames per datagram keeps Python's syscall cost low enough for 10k/s.
+            due = int(args.flood_rate * periods["abuse"])
+            while due > 0:
+                k = min(10, due)
+                conn.write(b"".join(flood[(flood_i + j) % len(flood)] for j in range(k)))
+                flood_i += k
+                due -= k
             if garbage_left > 0:
-                # Spread the random bytes over ~the first 2/3 of the run.
-                chunk = min(garbage_left, max(256, int(args.garbage_bytes * periods["abuse"] / (args.duration * 0.66))))
-                chunk = min(chunk, 1400)
-                conn.write(bytes(rnd.getrandbits(8) for _ in range(chunk)))
-                garbage_left -= chunk
+                # Spread the random bytes over 80 % of the abuse window, in datagrams <= 1400 B.
+                window = max(0.1, (args.duration - args.abuse_after) * 0.8)
+                quota = min(garbage_left, int(args.garbage_bytes * periods["abuse"] / window) + 1)
+                while quota > 0:
+                    chunk = min(quota, 1400)
+                    conn.write(rnd.randbytes(chunk))
+                    garbage_left -= chunk
+                    garbage_sent += chunk
+                    quota -= chunk
 
         wait = max(0.0, min(nxt.values()) - (time.monotonic() - t0))
         try:
@@ -236,7 +247,7 @@ def main():
     log.write(json.dumps({"t": time.monotonic() - t0, "type": "_END",
                           "goodsig": sig.goodsig_count, "badsig": sig.badsig_count,
                           "unsigned": sig.unsigned_count, "reject": sig.reject_count,
-                          "flood_sent": flood_i}) + "\n")
+                          "flood_sent": flood_i, "garbage_sent": garbage_sent}) + "\n")
     log.close()
     return 0
 
