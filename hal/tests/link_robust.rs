@@ -141,6 +141,10 @@ async fn tcp_peer_closes_and_halo_reconnects() {
         !link.is_connected()
     })
     .await;
+    assert!(
+        !link.vehicle().alive,
+        "autopilot not alive while TCP is down"
+    );
     // Long enough to outlast a reconnect backoff that grew while nobody listened.
     let second = start_peer(dir.path(), "second", &["--url", &url, "--duration", "7"]);
     wait_for("reconnect", Duration::from_secs(10), || link.is_connected()).await;
@@ -250,12 +254,16 @@ async fn serial_device_lost_and_back() {
     })
     .await;
     // Reopening fails while it is gone; the task keeps trying.
+    assert!(
+        !link.vehicle().alive,
+        "autopilot not alive once its port is gone"
+    );
     tokio::time::sleep(Duration::from_millis(700)).await;
     assert!(!link.is_connected());
-    // It comes back under the same name.
+    // It comes back under the same name (long enough to outlast the grown backoff).
     let pty2 = dir.path().join("pty2");
     let url2 = format!("pty:{}", pty2.display());
-    let second = start_peer(dir.path(), "serial2", &["--url", &url2, "--duration", "3"]);
+    let second = start_peer(dir.path(), "serial2", &["--url", &url2, "--duration", "8"]);
     relink(&dev, &pty2);
     wait_for("serial reconnect", Duration::from_secs(10), || {
         link.is_connected()

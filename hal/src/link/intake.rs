@@ -54,17 +54,23 @@ impl Intake {
 
     /// Mark the autopilot lost when its HEARTBEAT is overdue. True on the transition.
     pub fn check_timeout(&mut self, now_ns: u64) -> bool {
-        let s = &mut self.state;
+        let s = &self.state;
         if s.alive && now_ns.saturating_sub(s.heartbeat_rx_ns) > self.timeout_ns {
-            s.alive = false;
-            if self.want_sysid.is_none() {
-                // Free to follow whichever autopilot shows up next.
-                s.system_id = 0;
-                s.component_id = 0;
-            }
+            self.lost();
             return true;
         }
         false
+    }
+
+    /// The autopilot is unreachable (timeout, or the transport went down).
+    pub fn lost(&mut self) {
+        let s = &mut self.state;
+        s.alive = false;
+        if self.want_sysid.is_none() {
+            // Free to follow whichever autopilot shows up next.
+            s.system_id = 0;
+            s.component_id = 0;
+        }
     }
 
     /// Apply one message received at `now_ns`.

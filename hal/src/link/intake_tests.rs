@@ -155,6 +155,26 @@ fn heartbeat_timeout_frees_the_lock() {
 }
 
 #[test]
+fn transport_loss_marks_the_autopilot_lost_at_once() {
+    let mut i = Intake::new(Some(1), 196, 3 * S);
+    i.handle(
+        &header(1, 1),
+        &hb(MavAutopilot::MAV_AUTOPILOT_PX4, 0, false),
+        S,
+    );
+    i.lost();
+    let v = i.snapshot();
+    assert!(!v.alive);
+    assert_eq!(v.system_id, 1, "a configured system id stays");
+    let ev = i.handle(
+        &header(1, 1),
+        &hb(MavAutopilot::MAV_AUTOPILOT_PX4, 0, false),
+        2 * S,
+    );
+    assert!(ev.is_some(), "found again");
+}
+
+#[test]
 fn acks_for_us_become_events() {
     let mut i = Intake::new(None, 196, 3 * S);
     i.handle(

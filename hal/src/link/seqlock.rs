@@ -110,26 +110,32 @@ mod tests {
 
     #[test]
     fn readers_never_see_a_torn_pair() {
-        let lock = Arc::new(SeqLock::new(Pair(0, 0)));
+        let lock = Arc::new(SeqLock::new(Pair(0, !0)));
+        let start = Arc::new(std::sync::Barrier::new(3));
         let writers: Vec<_> = (0..2)
             .map(|t| {
                 let l = lock.clone();
+                let start = start.clone();
                 std::thread::spawn(move || {
-                    for i in 0..20_000u64 {
+                    start.wait();
+                    for i in 0..100_000u64 {
                         let v = i * 2 + t;
                         l.store(&Pair(v, !v));
                     }
                 })
             })
             .collect();
-        for _ in 0..20_000 {
+        // Read for as long as anyone writes, so reads overlap writes (as far as
+        // the scheduler lets them on a busy machine).
+        start.wait();
+        while writers.iter().any(|w| !w.is_finished()) {
             let p = lock.load();
             assert_eq!(p.1, !p.0, "torn read {p:?}");
         }
         for w in writers {
             w.join().unwrap();
         }
-        assert_eq!(lock.version(), 40_000);
+        assert_eq!(lock.version(), 200_000);
     }
 
     #[test]

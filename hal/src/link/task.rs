@@ -130,6 +130,10 @@ pub(crate) async fn run(
                 tracing::info!(transport = t.what(), "link connected");
                 core.decoder.reset();
                 let r = core.session(&mut t, &mut stop).await;
+                // No transport, no autopilot: do not let stages act on a stale "alive"
+                // (stored before `connected` drops, so observers see them in order).
+                core.intake.lost();
+                core.shared.vehicle.store(&core.intake.snapshot());
                 core.shared.connected.store(false, Ordering::Release);
                 match r {
                     Ok(()) => return,
