@@ -127,3 +127,41 @@ fn signed_frames_verify_and_unsigned_ones_are_refused() {
     let lax = Signer::new(&signing(9, true));
     d.push(&unsigned, |raw| assert!(decode(raw, Some(&lax)).is_ok()));
 }
+
+/// A frame with a valid CRC but a payload of any length (MAVLink 2 lets a
+/// sender extend or truncate payloads): decoding must not panic.
+fn crafted(id: u32, payload: &[u8]) -> Vec<u8> {
+    let idb = id.to_le_bytes();
+    let mut f = vec![
+        0xFD,
+        payload.len() as u8,
+        0,
+        0,
+        0,
+        1,
+        1,
+        idb[0],
+        idb[1],
+        idb[2],
+    ];
+    f.extend(payload);
+    let crc = calculate_crc(&f[1..], MavMessage::extra_crc(id));
+    f.extend(crc.to_le_bytes());
+    f
+}
+
+#[test]
+fn odd_payload_lengths_of_known_messages_decode_or_reject() {
+    let mut d = Decoder::new();
+    for id in [0u32, 30, 32, 33, 77, 132, 141, 253, 330, 390] {
+        for len in [0usize, 1, 7, 64, 255] {
+            let payload: Vec<u8> = (0..len).map(|i| (i * 37 % 251) as u8 | 0x80).collect();
+            let mut n = 0;
+            d.push(&crafted(id, &payload), |raw| {
+                let _ = decode(raw, None);
+                n += 1;
+            });
+            assert_eq!(n, 1, "id {id} len {len} framed");
+        }
+    }
+}
