@@ -2,6 +2,7 @@
 //! here; each subcommand is a small function over the library.
 
 mod check_config;
+mod replay;
 mod run;
 
 use crate::exit;
@@ -28,6 +29,8 @@ pub struct Cli {
 pub enum Command {
     /// Run the daemon. SIGTERM/SIGINT stop it within 1 s; SIGHUP reloads the airframe file.
     Run(run::RunArgs),
+    /// Run the full pipeline on a recording; ends with the recording.
+    Replay(replay::ReplayArgs),
     /// Validate airframe files: exit 0, or 78 listing every error.
     CheckConfig {
         /// Airframe files.
@@ -52,6 +55,7 @@ pub fn main() -> ExitCode {
     logging::init(cli.log_format);
     ExitCode::from(match cli.command {
         Command::Run(args) => run::main(args),
+        Command::Replay(args) => replay::main(args),
         Command::CheckConfig { files } => check_config::main(&files),
     })
 }

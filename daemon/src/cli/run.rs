@@ -27,7 +27,7 @@ pub struct RunArgs {
 }
 
 /// Load and validate, applying command-line overrides.
-fn load(airframe: &Path, link: Option<&str>) -> Result<Airframe, ConfigErrors> {
+pub(super) fn load(airframe: &Path, link: Option<&str>) -> Result<Airframe, ConfigErrors> {
     let mut cfg = halo_config::load(airframe)?;
     if let Some(addr) = link {
         match addr.parse::<LinkAddress>() {
@@ -55,14 +55,9 @@ pub fn main(args: RunArgs) -> u8 {
             return exit::CONFIG;
         }
     };
-    for (flag, given) in [
-        ("--replay", args.replay.is_some()),
-        ("--record", args.record.is_some()),
-    ] {
-        if given {
-            eprintln!("halo run: {flag} needs the recording backend, which this build does not include yet");
-            return exit::USAGE;
-        }
+    if args.record.is_some() {
+        eprintln!("halo run: --record is not wired into the running pipeline in this build");
+        return exit::USAGE;
     }
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -124,7 +119,10 @@ async fn serve(cfg: Airframe, args: RunArgs) -> u8 {
         clock: Arc::new(MonotonicClock),
         notifier,
         watchdog: notify::watchdog_from_env(),
-        pipeline: Box::new(crate::pipeline::Daemon::default()),
+        pipeline: Box::new(crate::pipeline::Daemon::new(crate::pipeline::Options {
+            replay: args.replay.clone(),
+            ..crate::pipeline::Options::default()
+        })),
         reload: Some(Reload {
             requests: reload_rx,
             load: Box::new(move || load(&args.airframe, args.link.as_deref())),

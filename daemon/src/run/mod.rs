@@ -75,6 +75,11 @@ pub trait Pipeline: Send {
     fn status(&self) -> String {
         String::new()
     }
+    /// A pipeline-level problem (stale frame sets, a lost camera) that the
+    /// stage heartbeats cannot show.
+    fn health(&self) -> Option<Health> {
+        None
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -209,7 +214,19 @@ impl Lifecycle {
                 tracing::info!(stages = l.stages, "ready");
             }
         }
-        let h = health::from_liveness(&l, self.been_ready);
+        let mut h = health::from_liveness(&l, self.been_ready);
+        if let Some(p) = platform.pipeline.health() {
+            if self.been_ready && p.status == crate::health::Status::Critical {
+                h = if h.status == crate::health::Status::Critical {
+                    Health {
+                        status: h.status,
+                        reason: format!("{}; {}", h.reason, p.reason),
+                    }
+                } else {
+                    p
+                };
+            }
+        }
         health_tx.send_if_modified(|cur| {
             if *cur == h {
                 return false;

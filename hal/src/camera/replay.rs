@@ -77,6 +77,22 @@ fn meta_u32(c: &crate::recording::reader::ChannelInfo, k: &str) -> Option<u32> {
 
 impl ReplayCamera {
     pub fn open(path: &Path, index: usize, opts: ReplayOptions) -> Result<Self, CameraError> {
+        let now = match &opts.pacing {
+            Pacing::RealTime { clock, .. } => clock.now_ns(),
+            Pacing::Max { clock } => clock.now_ns(),
+        };
+        Self::open_at(path, index, opts, now)
+    }
+
+    /// Like [`Self::open`], with the recording's first frame mapped to clock
+    /// time `start_ns`: cameras of one recording opened at slightly different
+    /// moments keep their frames aligned (the frame-set window is half a frame).
+    pub fn open_at(
+        path: &Path,
+        index: usize,
+        opts: ReplayOptions,
+        start_ns: u64,
+    ) -> Result<Self, CameraError> {
         let name = format!("replay:{}#{index}", path.display());
         let rec = |source: ReadError| CameraError::Recording {
             camera: name.clone(),
@@ -133,10 +149,7 @@ impl ReplayCamera {
             stride: super::min_stride(pixel_format, size.0),
             fps,
         };
-        let base_ns = match &opts.pacing {
-            Pacing::RealTime { clock, .. } => clock.now_ns(),
-            Pacing::Max { clock } => clock.now_ns(),
-        };
+        let base_ns = start_ns;
         Ok(Self {
             name,
             reader,

@@ -1,0 +1,136 @@
+//! `halo replay REC --airframe FILE [--link ADDR] [--speed F] [--out-json FILE]`:
+//! the full pipeline on a recording, ending when the recording does.
+
+use crate::exit;
+use crate::notify::Notifier;
+use crate::pipeline::{Counters, Daemon, JsonSink, Options};
+use crate::run::Platform;
+use crate::shutdown::shutdown_pair;
+use halo_hal::clock::MonotonicClock;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(Debug, clap::Args)]
+pub struct ReplayArgs {
+    /// The recording.
+    pub recording: PathBuf,
+    #[arg(long)]
+    pub airframe: PathBuf,
+    /// Send MAVLink here (default: no link).
+    #[arg(long)]
+    pub link: Option<String>,
+    /// Playback speed factor (1.0 = real time).
+    #[arg(long, default_value = "1.0")]
+    pub speed: String,
+    /// One JSON line per processed frame set (CONTRACT).
+    #[arg(long)]
+    pub out_json: Option<PathBuf>,
+}
+
+pub fn main(args: ReplayArgs) -> u8 {
+    let speed = match args.speed.as_str() {
+        "max" => {
+            eprintln!(
+                "halo replay: --speed max (deterministic lockstep) is not in this build; use a factor such as 4.0"
+            );
+            return exit::USAGE;
+        }
+        s => match s.parse::<f64>() {
+            Ok(f) if f.is_finite() && f > 0.0 => f,
+            _ => {
+                eprintln!("halo replay: --speed must be a positive number, got {s:?}");
+                return exit::USAGE;
+            }
+        },
+    };
+    let cfg = match super::run::load(&args.airframe, args.link.as_deref()) {
+        Ok(c) => c,
+        Err(errors) => {
+            for e in &errors.0 {
+                eprintln!("{e}");
+            }
+            return exit::CONFIG;
+        }
+    };
+    if let Err(e) = halo_hal::recording::FrameSetReader::open(
+        &args.recording,
+        halo_hal::recording::ReadMode::Strict,
+    ) {
+        eprintln!("halo replay: {}: {e}", args.recording.display());
+        return if e.is_damage() {
+            exit::DATA
+        } else {
+            exit::USAGE
+        };
+    }
+    let json = match &args.out_json {
+        None => None,
+        Some(p) => match std::fs::File::create(p) {
+            Ok(f) => Some(JsonSink::new(Box::new(std::io::BufWriter::new(f)))),
+            Err(e) => {
+                eprintln!("halo replay: cannot create {}: {e}", p.display());
+                return exit::USAGE;
+            }
+        },
+    };
+    let counters = Arc::new(Counters::default());
+    let cameras = cfg.cameras.len() as u64;
+    let Ok(runtime) = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    else {
+        return exit::SOFTWARE;
+    };
+    runtime.block_on(async move {
+        let (trigger, shutdown) = shutdown_pair();
+        let c = Arc::clone(&counters);
+        // Done once every source has ended and the last frame set was processed.
+        tokio::spawn(async move {
+            loop {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                let ended = c.sources_ended.load(Ordering::Relaxed) >= cameras;
+                let last = c.last_set_ns.load(Ordering::Relaxed);
+                let done = c.last_processed_set_ns.load(Ordering::Relaxed);
+                if ended && (last == 0 || done == last) {
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                    trigger.trigger();
+                    return;
+                }
+            }
+        });
+        let platform = Platform {
+            clock: Arc::new(MonotonicClock),
+            notifier: Notifier::disabled(),
+            watchdog: None,
+            pipeline: Box::new(Daemon::new(Options {
+                replay: Some(args.recording.clone()),
+                speed: Some(speed),
+                json,
+                no_link: args.link.is_none(),
+                counters: Some(Arc::clone(&counters)),
+            })),
+            reload: None,
+        };
+        match crate::run(cfg, platform, shutdown).await {
+            Ok(()) => {
+                eprintln!(
+                    "replayed: {} frame sets stitched, {} processed",
+                    counters.frame_sets.load(Ordering::Relaxed),
+                    counters.processed.load(Ordering::Relaxed)
+                );
+                exit::OK
+            }
+            Err(crate::RunError::Config(m)) => {
+                eprintln!("{m}");
+                exit::CONFIG
+            }
+            Err(e) => {
+                eprintln!("halo replay: {e}");
+                exit::SOFTWARE
+            }
+        }
+    })
+}

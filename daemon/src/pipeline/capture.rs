@@ -1,0 +1,102 @@
+//! Capture stage: one camera into its iceoryx2 frame service.
+
+use crate::supervisor::{Stage, StageContext, StageError, StageErrorKind};
+use halo_hal::camera::{self, Camera, ErrorKind as CamKind};
+use halo_hal::frames::{FrameBus, FramesConfig, FramesError};
+use std::path::PathBuf;
+
+/// Where a camera's frames come from.
+#[derive(Debug, Clone)]
+pub enum Source {
+    Replay {
+        path: PathBuf,
+        index: usize,
+        opts: camera::ReplayOptions,
+    },
+    V4l2(camera::v4l2::V4l2Options),
+}
+
+#[derive(Debug)]
+pub struct CaptureStage {
+    pub camera: u32,
+    pub source: Source,
+    pub frames: FramesConfig,
+    pub counters: std::sync::Arc<super::Counters>,
+}
+
+/// Replay starts once the stitcher takes frames (a recording played into a
+/// pipeline still building its tables would be lost), and every camera maps
+/// the first frame to the same clock time so frame sets line up.
+fn replay_start(ctx: &StageContext, counters: &super::Counters) -> Option<u64> {
+    use std::sync::atomic::Ordering;
+    while !counters.stitch_ready.load(Ordering::Acquire) {
+        if ctx.should_stop() {
+            return None;
+        }
+        ctx.beat();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let proposal = ctx.clock().now_ns() + 100_000_000;
+    Some(
+        match counters.replay_start_ns.compare_exchange(
+            0,
+            proposal,
+            Ordering::AcqRel,
+            Ordering::Acquire,
+        ) {
+            Ok(_) => proposal,
+            Err(existing) => existing,
+        },
+    )
+}
+
+fn open(source: &Source, start_ns: u64) -> Result<Box<dyn Camera>, camera::CameraError> {
+    Ok(match source {
+        Source::Replay { path, index, opts } => Box::new(camera::ReplayCamera::open_at(
+            path,
+            *index,
+            opts.clone(),
+            start_ns,
+        )?),
+        Source::V4l2(o) => Box::new(camera::v4l2::V4l2Camera::open(o.clone())?),
+    })
+}
+
+fn device(e: impl std::fmt::Display) -> StageError {
+    StageError::new(StageErrorKind::Device, e.to_string())
+}
+
+impl Stage for CaptureStage {
+    fn run(&mut self, ctx: &StageContext) -> Result<(), StageError> {
+        let start_ns = match self.source {
+            Source::Replay { .. } => match replay_start(ctx, &self.counters) {
+                Some(t) => t,
+                None => return Ok(()),
+            },
+            Source::V4l2(_) => 0,
+        };
+        let mut cam = open(&self.source, start_ns).map_err(device)?;
+        let bus = FrameBus::new(&self.frames).map_err(device)?;
+        let len = cam.format().frame_len();
+        let mut publisher = bus.publisher(self.camera, len).map_err(device)?;
+        ctx.set_ready();
+        while !ctx.should_stop() {
+            match publisher.publish_from(cam.as_mut()) {
+                Ok(_) => ctx.beat(),
+                Err(FramesError::Camera(e)) => match e.kind() {
+                    // The recording is over: nothing more will come.
+                    CamKind::Ended => {
+                        self.counters
+                            .sources_ended
+                            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        return Ok(());
+                    }
+                    CamKind::Timeout | CamKind::Overrun => ctx.beat(),
+                    _ => return Err(device(e)),
+                },
+                Err(e) => return Err(device(e)),
+            }
+        }
+        Ok(())
+    }
+}
