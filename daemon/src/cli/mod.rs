@@ -1,8 +1,14 @@
 //! The command line (CONTRACT "Command line"). Parsing and exit codes live
 //! here; each subcommand is a small function over the library.
 
+mod calibrate;
+mod calibrate_report;
 mod check_config;
+mod detect;
+mod import;
 mod run;
+mod stitch;
+mod tool_io;
 
 use crate::exit;
 use crate::logging::{self, LogFormat};
@@ -34,6 +40,14 @@ pub enum Command {
         #[arg(required = true)]
         files: Vec<PathBuf>,
     },
+    /// Build a recording from image folders (DIR/cam<i>/<n>.png|.jpg, optional DIR/telemetry.csv).
+    Import(import::ImportArgs),
+    /// Write the stitched panorama (and mask) of one frame set of a recording.
+    Stitch(stitch::StitchArgs),
+    /// Run the configured detector on one image and print the detections.
+    Detect(detect::DetectArgs),
+    /// Refine camera extrinsics from image features; print residuals; write the airframe file.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 /// Parse, run, and map the outcome to a CONTRACT exit code.
@@ -53,5 +67,9 @@ pub fn main() -> ExitCode {
     ExitCode::from(match cli.command {
         Command::Run(args) => run::main(args),
         Command::CheckConfig { files } => check_config::main(&files),
+        Command::Import(args) => import::main(args),
+        Command::Stitch(args) => stitch::main(args),
+        Command::Detect(args) => detect::main(args),
+        Command::Calibrate(args) => calibrate::main(args),
     })
 }

@@ -1,0 +1,148 @@
+//! `halo calibrate --airframe FILE --recording REC [--frame N] [--out FILE]`:
+//! refine the cameras' yaw/pitch/roll from image features of one frame set,
+//! print the residuals, and write the airframe file with the new angles
+//! (only those values change; comments and layout are kept).
+
+use super::calibrate_report;
+use super::tool_io::{
+    load_airframe, read_frame_set, report_frame_set_error, write_text_atomic, CANT_CREATE,
+};
+use crate::exit;
+use crate::stitch::calib::{calibrate, update_extrinsics, CalibrateError, CalibrateParams};
+use crate::stitch::{CameraModel, InputFormat, InputImage, PanoramaMapping};
+use halo_config::Airframe;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// Airframe file; its cameras give the starting poses.
+    #[arg(long)]
+    pub airframe: PathBuf,
+    /// MCAP recording of the rig (camera i takes camera i of the recording).
+    #[arg(long)]
+    pub recording: PathBuf,
+    /// Frame-set number to calibrate from (a well-textured, distant scene).
+    #[arg(long, default_value_t = 0)]
+    pub frame: u32,
+    /// Write the updated airframe file here (may be the input file). Without
+    /// it, print what would change and write nothing.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+fn models(af: &Airframe) -> Result<(Vec<CameraModel>, PanoramaMapping), String> {
+    let models = af
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(i, c)| CameraModel::new(c).map_err(|e| format!("camera {i} ({}): {e}", c.name)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let map = PanoramaMapping::new(&af.panorama).map_err(|e| format!("panorama: {e}"))?;
+    Ok((models, map))
+}
+
+fn same_folder(a: &Path, b: &Path) -> bool {
+    let dir = |p: &Path| {
+        let d = p.parent().filter(|d| !d.as_os_str().is_empty());
+        d.unwrap_or(Path::new(".")).canonicalize().ok()
+    };
+    dir(a).is_some() && dir(a) == dir(b)
+}
+
+pub fn main(args: CalibrateArgs) -> u8 {
+    let af = match load_airframe(&args.airframe) {
+        Ok(a) => a,
+        Err(code) => return code,
+    };
+    let (models, map) = match models(&af) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("halo calibrate: {}: {e}", af.file.display());
+            return exit::CONFIG;
+        }
+    };
+    let set = match read_frame_set(&af, &args.recording, args.frame) {
+        Ok(s) => s,
+        Err(e) => return report_frame_set_error("calibrate", &e),
+    };
+    // A camera missing from the set gets a black frame: no features, so its
+    // pairs are rejected and it keeps its configured pose.
+    let frames: Vec<Vec<u8>> = af
+        .cameras
+        .iter()
+        .zip(set.frames)
+        .enumerate()
+        .map(|(i, (c, f))| {
+            f.unwrap_or_else(|| {
+                eprintln!(
+                    "halo calibrate: frame set {}: no frame from camera {i} ({}); it keeps its pose",
+                    set.index, c.name
+                );
+                vec![0; c.width as usize * c.height as usize * 3]
+            })
+        })
+        .collect();
+    let inputs: Vec<InputImage<'_>> = af
+        .cameras
+        .iter()
+        .zip(&frames)
+        .map(|(c, f)| InputImage::packed(InputFormat::Rgb24, c.width, c.height, f))
+        .collect();
+    let report = match calibrate(&models, &map, &inputs, &CalibrateParams::default()) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("halo calibrate: {e}");
+            return match e {
+                CalibrateError::Stitch(_) => exit::CONFIG,
+                _ => exit::SOFTWARE,
+            };
+        }
+    };
+    println!(
+        "halo calibrate: {} frame set {}",
+        args.recording.display(),
+        set.index
+    );
+    print!("{}", calibrate_report::residuals(&af.cameras, &report));
+    let text = match std::fs::read_to_string(&af.file) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("halo calibrate: {}: {e}", af.file.display());
+            return exit::CONFIG;
+        }
+    };
+    let updated = match &report.solution {
+        // Nothing measured: the file is kept exactly as it is.
+        None => {
+            println!("no pair accepted: the configured extrinsics are kept");
+            text
+        }
+        Some(sol) => {
+            print!("{}", calibrate_report::diff(&af.cameras, &sol.extrinsics));
+            match update_extrinsics(&text, &sol.extrinsics) {
+                Ok(t) => t,
+                Err(e) => {
+                    eprintln!("halo calibrate: {}: {e}", af.file.display());
+                    return exit::CONFIG;
+                }
+            }
+        }
+    };
+    let Some(out) = &args.out else {
+        println!("nothing written (give --out FILE to write the updated airframe file)");
+        return exit::OK;
+    };
+    if let Err(e) = write_text_atomic(out, &updated) {
+        eprintln!("halo calibrate: {e}");
+        return CANT_CREATE;
+    }
+    println!("wrote {}", out.display());
+    if !same_folder(out, &af.file) {
+        eprintln!(
+            "halo calibrate: note: relative paths in {} (include, sources, model) now resolve against {}'s folder",
+            af.file.display(),
+            out.display()
+        );
+    }
+    exit::OK
+}
