@@ -244,3 +244,104 @@ fn calibrate_recovers_injected_errors_and_keeps_a_featureless_rig() {
     assert!(stdout(&o).contains("nothing written"));
     assert_eq!(std::fs::read_to_string(&af_path).unwrap(), original);
 }
+
+#[test]
+fn a_missing_camera_is_left_out_and_a_bad_jpeg_is_bad_data() {
+    use halo_hal::camera::PixelFormat;
+    use halo_hal::recording::{RecordingInfo, RecordingWriter, WriterOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let af_path = sim_airframe_in(dir.path());
+    let af = halo_config::load(&af_path).unwrap();
+    let rec = dir.path().join("gaps.mcap");
+    let mut w = RecordingWriter::create(
+        &rec,
+        RecordingInfo::from_airframe(&af),
+        WriterOptions::default(),
+    )
+    .unwrap();
+    let grey = vec![90u8; 640 * 480 * 3];
+    // Set 0 lacks camera 2; set 1 has a camera-2 "JPEG" that is not one.
+    for set in 0..2u32 {
+        for cam in 0..5 {
+            if cam == 2 {
+                if set == 1 {
+                    w.write_jpeg(cam, set, 1, b"not a jpeg at all").unwrap();
+                }
+                continue;
+            }
+            w.write_raw(
+                cam,
+                set,
+                u64::from(set),
+                PixelFormat::Rgb24,
+                640,
+                480,
+                1920,
+                &grey,
+            )
+            .unwrap();
+        }
+    }
+    w.finish().unwrap();
+
+    let (pano, mask) = (dir.path().join("pano.png"), dir.path().join("mask.png"));
+    let stitch = |frame: &str| {
+        halo(&[
+            "stitch".as_ref(),
+            "--airframe".as_ref(),
+            af_path.as_os_str(),
+            "--recording".as_ref(),
+            rec.as_os_str(),
+            "--frame".as_ref(),
+            frame.as_ref(),
+            "--out".as_ref(),
+            pano.as_os_str(),
+            "--mask".as_ref(),
+            mask.as_os_str(),
+        ])
+    };
+    let o = stitch("0");
+    assert_eq!(code(&o), 0);
+    assert!(
+        stderr(&o).contains("no frame from camera 2"),
+        "{}",
+        stderr(&o)
+    );
+    let m = image::open(&mask).unwrap().into_luma8().into_raw();
+    let invalid = m.iter().filter(|&&v| v == 0).count();
+    // Camera 2 alone sees a good part of its 72° sector.
+    assert!(
+        invalid > m.len() / 20 && invalid < m.len() / 4,
+        "{invalid} of {}",
+        m.len()
+    );
+    let (_, _, rgb) = load_png_rgb(&pano);
+    for (i, &v) in m.iter().enumerate() {
+        let px = &rgb[i * 3..i * 3 + 3];
+        if v == 0 {
+            assert_eq!(px, [0, 0, 0], "invalid pixels are black");
+        } else {
+            assert!(px.iter().all(|c| c.abs_diff(90) <= 3), "{px:?}");
+        }
+    }
+
+    let o = stitch("1");
+    assert_eq!(code(&o), 65);
+    assert!(
+        stderr(&o).contains("camera 2 (rear-right)"),
+        "{}",
+        stderr(&o)
+    );
+
+    // Calibrate: the missing camera is featureless, so it keeps its pose.
+    let o = halo(&[
+        "calibrate".as_ref(),
+        "--airframe".as_ref(),
+        af_path.as_os_str(),
+        "--recording".as_ref(),
+        rec.as_os_str(),
+    ]);
+    assert_eq!(code(&o), 0);
+    assert!(stderr(&o).contains("camera 2 (rear-right); it keeps its pose"));
+    assert!(stdout(&o).contains("configured extrinsics are kept"));
+}
