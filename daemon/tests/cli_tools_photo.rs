@@ -221,6 +221,8 @@ fn calibrate_recovers_injected_errors_and_keeps_a_featureless_rig() {
         af_path.as_os_str(),
         "--recording".as_ref(),
         rec.as_os_str(),
+        "--frame".as_ref(),
+        "0".as_ref(),
         "--out".as_ref(),
         kept.as_os_str(),
     ]);
@@ -230,17 +232,20 @@ fn calibrate_recovers_injected_errors_and_keeps_a_featureless_rig() {
     assert!(text.contains("configured extrinsics are kept"), "{text}");
     assert_eq!(std::fs::read_to_string(&kept).unwrap(), original);
 
-    // Without --out: report only, nothing written.
+    // Without --frame the textured set is found; without --out nothing is written.
     let o = halo(&[
         "calibrate".as_ref(),
         "--airframe".as_ref(),
         af_path.as_os_str(),
         "--recording".as_ref(),
         rec.as_os_str(),
-        "--frame".as_ref(),
-        "1".as_ref(),
     ]);
     assert_eq!(code(&o), 0);
+    assert!(
+        stdout(&o).contains("frame set 1 (5 of 5 pairs accepted; 2 frame set(s) read)"),
+        "{}",
+        stdout(&o)
+    );
     assert!(stdout(&o).contains("nothing written"));
     assert_eq!(std::fs::read_to_string(&af_path).unwrap(), original);
 }
@@ -333,14 +338,24 @@ fn a_missing_camera_is_left_out_and_a_bad_jpeg_is_bad_data() {
         stderr(&o)
     );
 
-    // Calibrate: the missing camera is featureless, so it keeps its pose.
-    let o = halo(&[
-        "calibrate".as_ref(),
-        "--airframe".as_ref(),
-        af_path.as_os_str(),
-        "--recording".as_ref(),
-        rec.as_os_str(),
-    ]);
+    // Calibrate: the missing camera is featureless, so it keeps its pose;
+    // searching the sets meets the bad JPEG of set 1: bad data.
+    let calib = |frame: Option<&str>| {
+        let mut a: Vec<&std::ffi::OsStr> = vec![
+            "calibrate".as_ref(),
+            "--airframe".as_ref(),
+            af_path.as_os_str(),
+            "--recording".as_ref(),
+            rec.as_os_str(),
+        ];
+        if let Some(f) = frame {
+            a.push(std::ffi::OsStr::new("--frame"));
+            a.push(std::ffi::OsStr::new(f));
+        }
+        halo(&a)
+    };
+    assert_eq!(code(&calib(None)), 65);
+    let o = calib(Some("0"));
     assert_eq!(code(&o), 0);
     assert!(stderr(&o).contains("camera 2 (rear-right); it keeps its pose"));
     assert!(stdout(&o).contains("configured extrinsics are kept"));

@@ -1,14 +1,18 @@
 //! `halo calibrate --airframe FILE --recording REC [--frame N] [--out FILE]`:
-//! refine the cameras' yaw/pitch/roll from image features of one frame set,
+//! refine the cameras' yaw/pitch/roll from image features of one frame set
+//! (given, or the best of the first few),
 //! print the residuals, and write the airframe file with the new angles
 //! (only those values change; comments and layout are kept).
 
 use super::calibrate_report;
 use super::tool_io::{
-    load_airframe, read_frame_set, report_frame_set_error, write_text_atomic, CANT_CREATE,
+    load_airframe, read_first_sets, read_frame_set, report_frame_set_error, write_text_atomic,
+    DecodedSet, CANT_CREATE,
 };
 use crate::exit;
-use crate::stitch::calib::{calibrate, update_extrinsics, CalibrateError, CalibrateParams};
+use crate::stitch::calib::{
+    calibrate, update_extrinsics, CalibrateError, CalibrateParams, CalibrationReport, PairOutcome,
+};
 use crate::stitch::{CameraModel, InputFormat, InputImage, PanoramaMapping};
 use halo_config::Airframe;
 use std::path::{Path, PathBuf};
@@ -22,8 +26,13 @@ pub struct CalibrateArgs {
     #[arg(long)]
     pub recording: PathBuf,
     /// Frame-set number to calibrate from (a well-textured, distant scene).
-    #[arg(long, default_value_t = 0)]
-    pub frame: u32,
+    /// Default: the best of the first `--search` sets (most pairs accepted,
+    /// then most inliers), stopping at the first where every pair is accepted.
+    #[arg(long)]
+    pub frame: Option<u32>,
+    /// How many leading frame sets to try when `--frame` is not given.
+    #[arg(long, default_value_t = 10)]
+    pub search: usize,
     /// Write the updated airframe file here (may be the input file). Without
     /// it, print what would change and write nothing.
     #[arg(long)]
@@ -49,22 +58,24 @@ fn same_folder(a: &Path, b: &Path) -> bool {
     dir(a).is_some() && dir(a) == dir(b)
 }
 
-pub fn main(args: CalibrateArgs) -> u8 {
-    let af = match load_airframe(&args.airframe) {
-        Ok(a) => a,
-        Err(code) => return code,
-    };
-    let (models, map) = match models(&af) {
-        Ok(m) => m,
-        Err(e) => {
-            eprintln!("halo calibrate: {}: {e}", af.file.display());
-            return exit::CONFIG;
-        }
-    };
-    let set = match read_frame_set(&af, &args.recording, args.frame) {
-        Ok(s) => s,
-        Err(e) => return report_frame_set_error("calibrate", &e),
-    };
+/// (accepted pairs, their inliers): how much a frame set constrains the rig.
+fn score(r: &CalibrationReport) -> (usize, usize) {
+    r.pairs
+        .iter()
+        .filter_map(|p| match p.outcome {
+            PairOutcome::Accepted { inliers, .. } => Some(inliers),
+            PairOutcome::Rejected { .. } => None,
+        })
+        .fold((0, 0), |(n, i), v| (n + 1, i + v))
+}
+
+/// Calibrates from one decoded set; `Err` is the exit code (message printed).
+fn calibrate_set(
+    af: &Airframe,
+    models: &[CameraModel],
+    map: &PanoramaMapping,
+    set: DecodedSet,
+) -> Result<CalibrationReport, u8> {
     // A camera missing from the set gets a black frame: no features, so its
     // pairs are rejected and it keeps its configured pose.
     let frames: Vec<Vec<u8>> = af
@@ -88,20 +99,61 @@ pub fn main(args: CalibrateArgs) -> u8 {
         .zip(&frames)
         .map(|(c, f)| InputImage::packed(InputFormat::Rgb24, c.width, c.height, f))
         .collect();
-    let report = match calibrate(&models, &map, &inputs, &CalibrateParams::default()) {
-        Ok(r) => r,
+    calibrate(models, map, &inputs, &CalibrateParams::default()).map_err(|e| {
+        eprintln!("halo calibrate: frame set {}: {e}", set.index);
+        match e {
+            CalibrateError::Stitch(_) => exit::CONFIG,
+            _ => exit::SOFTWARE,
+        }
+    })
+}
+
+pub fn main(args: CalibrateArgs) -> u8 {
+    let af = match load_airframe(&args.airframe) {
+        Ok(a) => a,
+        Err(code) => return code,
+    };
+    let (models, map) = match models(&af) {
+        Ok(m) => m,
         Err(e) => {
-            eprintln!("halo calibrate: {e}");
-            return match e {
-                CalibrateError::Stitch(_) => exit::CONFIG,
-                _ => exit::SOFTWARE,
-            };
+            eprintln!("halo calibrate: {}: {e}", af.file.display());
+            return exit::CONFIG;
         }
     };
+    let sets = match args.frame {
+        Some(n) => read_frame_set(&af, &args.recording, n).map(|s| vec![s]),
+        None => read_first_sets(&af, &args.recording, args.search.max(1)),
+    };
+    let sets = match sets {
+        Ok(s) => s,
+        Err(e) => return report_frame_set_error("calibrate", &e),
+    };
+    let tried = sets.len();
+    let mut best: Option<(u32, CalibrationReport)> = None;
+    for set in sets {
+        let index = set.index;
+        let report = match calibrate_set(&af, &models, &map, set) {
+            Ok(r) => r,
+            Err(code) => return code,
+        };
+        let better = best.as_ref().is_none_or(|(_, b)| score(&report) > score(b));
+        let complete = score(&report).0 == report.pairs.len();
+        if better {
+            best = Some((index, report));
+        }
+        // Every pair accepted: later sets cannot do better on count.
+        if complete {
+            break;
+        }
+    }
+    let Some((index, report)) = best else {
+        return exit::SOFTWARE;
+    };
     println!(
-        "halo calibrate: {} frame set {}",
+        "halo calibrate: {} frame set {index} ({} of {} pairs accepted; {tried} frame set(s) read)",
         args.recording.display(),
-        set.index
+        score(&report).0,
+        report.pairs.len()
     );
     print!("{}", calibrate_report::residuals(&af.cameras, &report));
     let text = match std::fs::read_to_string(&af.file) {

@@ -5,7 +5,7 @@
 use crate::exit;
 use halo_config::{Airframe, PixelFormat};
 use halo_hal::camera::mjpeg::{decode_into, DecodeError};
-use halo_hal::recording::{FrameSetReader, ReadError, ReadMode};
+use halo_hal::recording::{FrameSet, FrameSetReader, ReadError, ReadMode};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
@@ -75,49 +75,52 @@ impl FrameSetError {
     }
 }
 
-/// Reads frame set `want` (the recording's frame-set number) and decodes every
-/// airframe camera's JPEG at the size the airframe gives it. The whole file's
-/// structure is checked first, so damage anywhere is reported, not only
-/// damage before set `want`.
+/// Decodes every airframe camera's JPEG of `s` at the size the airframe gives it.
+fn decode_set(af: &Airframe, path: &Path, s: &FrameSet) -> Result<DecodedSet, FrameSetError> {
+    let mut frames = Vec::with_capacity(af.cameras.len());
+    let mut timestamp_ns = 0;
+    for (i, cam) in af.cameras.iter().enumerate() {
+        let Some(slot) = s.frames.get(i).filter(|f| f.present) else {
+            frames.push(None);
+            continue;
+        };
+        timestamp_ns = timestamp_ns.max(slot.timestamp_ns);
+        let mut rgb = vec![0u8; cam.width as usize * cam.height as usize * 3];
+        decode_into(
+            &slot.jpeg,
+            PixelFormat::Rgb24,
+            cam.width,
+            cam.height,
+            &mut rgb,
+        )
+        .map_err(|source| FrameSetError::Decode {
+            path: path.to_path_buf(),
+            set: s.index,
+            camera: i,
+            name: cam.name.clone(),
+            source,
+        })?;
+        frames.push(Some(rgb));
+    }
+    Ok(DecodedSet {
+        index: s.index,
+        timestamp_ns,
+        frames,
+    })
+}
+
+/// Reads frame set `want` (the recording's frame-set number), decoded. The
+/// whole file's structure is checked first, so damage anywhere is reported,
+/// not only damage before set `want`.
 pub fn read_frame_set(af: &Airframe, path: &Path, want: u32) -> Result<DecodedSet, FrameSetError> {
     let mut sets = FrameSetReader::open(path, ReadMode::Strict)?;
     let (mut count, mut last) = (0u32, None);
     while let Some(s) = sets.next_set()? {
         count += 1;
         last = Some(s.index);
-        if s.index != want {
-            continue;
+        if s.index == want {
+            return decode_set(af, path, s);
         }
-        let mut frames = Vec::with_capacity(af.cameras.len());
-        let mut timestamp_ns = 0;
-        for (i, cam) in af.cameras.iter().enumerate() {
-            let Some(slot) = s.frames.get(i).filter(|f| f.present) else {
-                frames.push(None);
-                continue;
-            };
-            timestamp_ns = timestamp_ns.max(slot.timestamp_ns);
-            let mut rgb = vec![0u8; cam.width as usize * cam.height as usize * 3];
-            decode_into(
-                &slot.jpeg,
-                PixelFormat::Rgb24,
-                cam.width,
-                cam.height,
-                &mut rgb,
-            )
-            .map_err(|source| FrameSetError::Decode {
-                path: path.to_path_buf(),
-                set: want,
-                camera: i,
-                name: cam.name.clone(),
-                source,
-            })?;
-            frames.push(Some(rgb));
-        }
-        return Ok(DecodedSet {
-            index: want,
-            timestamp_ns,
-            frames,
-        });
     }
     Err(FrameSetError::NoSuchSet {
         path: path.to_path_buf(),
@@ -125,6 +128,30 @@ pub fn read_frame_set(af: &Airframe, path: &Path, want: u32) -> Result<DecodedSe
         count,
         last,
     })
+}
+
+/// The first `limit` frame sets in file order, decoded (at least one, else
+/// [`FrameSetError::NoSuchSet`] for set 0).
+pub fn read_first_sets(
+    af: &Airframe,
+    path: &Path,
+    limit: usize,
+) -> Result<Vec<DecodedSet>, FrameSetError> {
+    let mut sets = FrameSetReader::open(path, ReadMode::Strict)?;
+    let mut out = Vec::new();
+    while out.len() < limit {
+        let Some(s) = sets.next_set()? else { break };
+        out.push(decode_set(af, path, s)?);
+    }
+    if out.is_empty() {
+        return Err(FrameSetError::NoSuchSet {
+            path: path.to_path_buf(),
+            want: 0,
+            count: 0,
+            last: None,
+        });
+    }
+    Ok(out)
 }
 
 /// Prints a [`FrameSetError`] for `command` and returns its exit code.
