@@ -7,17 +7,25 @@ mod avoid_support;
 use avoid_support::*;
 use halo::avoid::{Avoider, FrameSetInput, HealthInput, HealthMonitor, StageLiveness};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
+// Only the test's own thread counts: libtest's threads (e.g. its "running
+// for over 60 s" notice on a loaded machine) allocate too.
+thread_local! {
+    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+fn counting() -> bool {
+    COUNTING.try_with(std::cell::Cell::get).unwrap_or(false)
+}
 
 // SAFETY: forwards to the system allocator unchanged; only counts calls.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if counting() {
             ALLOCS.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: same contract as our caller's.
@@ -30,7 +38,7 @@ unsafe impl GlobalAlloc for Counting {
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if counting() {
             ALLOCS.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: same contract as our caller's.
@@ -73,7 +81,7 @@ fn per_frame_path_does_not_allocate() {
         last_progress_s: Some(0.0),
     });
 
-    COUNTING.store(true, Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
     let mut changes = 0;
     for (f, dets) in frames.iter().enumerate() {
         let t = f as f64 * 0.1;
@@ -105,7 +113,7 @@ fn per_frame_path_does_not_allocate() {
         });
         changes += usize::from(ch.is_some());
     }
-    COUNTING.store(false, Ordering::SeqCst);
+    COUNTING.with(|c| c.set(false));
     assert_eq!(ALLOCS.load(Ordering::SeqCst), 0);
     // The loop did real work: boot → active → critical → active.
     assert_eq!(changes, 3);

@@ -158,10 +158,20 @@ impl Notify {
     }
 }
 
+/// A short test-pattern recording for the cameras (no shipped data needed).
+fn pattern(dir: &Path) -> PathBuf {
+    let p = dir.join("pattern.mcap");
+    halo_hal::recording::synth::write_pattern(&p, 5, 300, (640, 480), 30.0, 1_000_000_000)
+        .unwrap();
+    p
+}
+
 fn start_daemon(notify: &Notify) -> std::process::Child {
     halo()
         .args(["run", "--airframe"])
         .arg(repo("config/airframes/sim-5cam.toml"))
+        .arg("--replay")
+        .arg(pattern(notify._dir.path()))
         .arg("--link")
         .arg(format!("udpout:127.0.0.1:{}", free_udp_port()))
         .env("NOTIFY_SOCKET", &notify.path)
