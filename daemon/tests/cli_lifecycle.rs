@@ -161,8 +161,7 @@ impl Notify {
 /// A short test-pattern recording for the cameras (no shipped data needed).
 fn pattern(dir: &Path) -> PathBuf {
     let p = dir.join("pattern.mcap");
-    halo_hal::recording::synth::write_pattern(&p, 5, 300, (640, 480), 30.0, 1_000_000_000)
-        .unwrap();
+    halo_hal::recording::synth::write_pattern(&p, 5, 300, (640, 480), 30.0, 1_000_000_000).unwrap();
     p
 }
 
