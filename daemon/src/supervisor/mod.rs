@@ -72,6 +72,22 @@ struct Slot {
     stalled: bool,
 }
 
+impl Slot {
+    /// Schedule a restart after the next backoff step and report why.
+    fn fail(&mut self, cfg: &SupervisorConfig, now: u64, error: StageError) -> Event {
+        let restart_in = backoff(cfg, self.failures);
+        self.failures = self.failures.saturating_add(1);
+        self.state = SlotState::Backoff {
+            until_ns: now.saturating_add(dur_ns(restart_in)),
+        };
+        Event::Failed {
+            stage: self.spec.name,
+            error,
+            restart_in,
+        }
+    }
+}
+
 /// Liveness of all stages at one instant.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Liveness {
@@ -160,16 +176,7 @@ impl Supervisor {
                 if now.saturating_sub(slot.started_ns) > dur_ns(BACKOFF_RESET) {
                     slot.failures = 0;
                 }
-                let restart_in = backoff(&self.cfg, slot.failures);
-                slot.failures = slot.failures.saturating_add(1);
-                slot.state = SlotState::Backoff {
-                    until_ns: now.saturating_add(dur_ns(restart_in)),
-                };
-                events.push(Event::Failed {
-                    stage: slot.spec.name,
-                    error,
-                    restart_in,
-                });
+                events.push(slot.fail(&self.cfg, now, error));
             }
         }
     }
@@ -189,18 +196,7 @@ impl Supervisor {
         slot.stalled = false;
         let ctx = StageContext::new(slot.spec.name, Arc::clone(&self.clock), shared);
         match (slot.spec.factory)() {
-            Err(error) => {
-                let restart_in = backoff(&self.cfg, slot.failures);
-                slot.failures = slot.failures.saturating_add(1);
-                slot.state = SlotState::Backoff {
-                    until_ns: now.saturating_add(dur_ns(restart_in)),
-                };
-                events.push(Event::Failed {
-                    stage: slot.spec.name,
-                    error,
-                    restart_in,
-                });
-            }
+            Err(error) => events.push(slot.fail(&self.cfg, now, error)),
             Ok(mut stage) => {
                 let spawned = std::thread::Builder::new()
                     .name(format!("halo-{}", slot.spec.name))
@@ -217,18 +213,11 @@ impl Supervisor {
                             attempt: slot.failures,
                         });
                     }
-                    Err(e) => {
-                        let restart_in = backoff(&self.cfg, slot.failures);
-                        slot.failures = slot.failures.saturating_add(1);
-                        slot.state = SlotState::Backoff {
-                            until_ns: now.saturating_add(dur_ns(restart_in)),
-                        };
-                        events.push(Event::Failed {
-                            stage: slot.spec.name,
-                            error: StageError::new(StageErrorKind::Other, e.to_string()),
-                            restart_in,
-                        });
-                    }
+                    Err(e) => events.push(slot.fail(
+                        &self.cfg,
+                        now,
+                        StageError::new(StageErrorKind::Other, e.to_string()),
+                    )),
                 }
             }
         }
