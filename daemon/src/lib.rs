@@ -14,6 +14,7 @@ pub mod notify;
 pub mod pipeline;
 pub mod run;
 pub mod shutdown;
+pub mod sim;
 pub mod stitch;
 pub mod supervisor;
 

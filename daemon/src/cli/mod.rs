@@ -3,6 +3,7 @@
 
 mod check_config;
 mod run;
+mod sim_rig;
 
 use crate::exit;
 use crate::logging::{self, LogFormat};
@@ -34,6 +35,8 @@ pub enum Command {
         #[arg(required = true)]
         files: Vec<PathBuf>,
     },
+    /// Render the airframe's camera ring from a 360° photo, with obstacles and ground truth.
+    SimRig(sim_rig::SimRigArgs),
 }
 
 /// Parse, run, and map the outcome to a CONTRACT exit code.
@@ -53,5 +56,6 @@ pub fn main() -> ExitCode {
     ExitCode::from(match cli.command {
         Command::Run(args) => run::main(args),
         Command::CheckConfig { files } => check_config::main(&files),
+        Command::SimRig(args) => sim_rig::main(args),
     })
 }
