@@ -65,8 +65,6 @@ fn sim(s: &Scene, out: &str, frames: u32, extra: &[&str]) -> (Output, PathBuf) {
         &n,
         "--out",
         out.to_str().unwrap(),
-        "--seed",
-        "7",
     ];
     args.extend_from_slice(extra);
     (halo(&args), out)
@@ -136,7 +134,10 @@ fn recording_has_every_frame_set_and_the_ground_truth() {
     let (x, y) = (px[0].round() as u32, px[1].round() as u32);
     let a = with.get_pixel(x, y).0;
     let b = without.get_pixel(x, y).0;
-    assert!(a[0] > 150 && a[1] < 60 && a[2] > 110, "obstacle pixel {a:?}");
+    assert!(
+        a[0] > 150 && a[1] < 60 && a[2] > 110,
+        "obstacle pixel {a:?}"
+    );
     assert!(b[0] < 80, "background pixel {b:?}");
 }
 
@@ -144,8 +145,8 @@ fn recording_has_every_frame_set_and_the_ground_truth() {
 fn same_seed_gives_byte_identical_recordings() {
     let s = scene();
     let ob = obstacles_arg(&s);
-    let (o1, a) = sim(&s, "a.mcap", 3, &["--obstacles", &ob]);
-    let (o2, b) = sim(&s, "b.mcap", 3, &["--obstacles", &ob]);
+    let (o1, a) = sim(&s, "a.mcap", 3, &["--obstacles", &ob, "--seed", "7"]);
+    let (o2, b) = sim(&s, "b.mcap", 3, &["--obstacles", &ob, "--seed", "7"]);
     assert!(o1.status.success() && o2.status.success());
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     // Another seed changes the noise, hence the bytes.
@@ -164,7 +165,10 @@ fn bad_input_gives_contract_exit_codes() {
     let (o, out) = sim(&s, "x.mcap", 1, &["--obstacles", &bad]);
     assert_eq!(o.status.code(), Some(78));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("obstacle[0].range-m = 0") && err.contains("obstacle[0].height-m = -2"), "{err}");
+    assert!(
+        err.contains("obstacle[0].range-m = 0") && err.contains("obstacle[0].height-m = -2"),
+        "{err}"
+    );
     assert!(!out.exists());
     std::fs::write(s.root.join("photo.png"), b"not a png").unwrap();
     let (o, _) = sim(&s, "x.mcap", 1, &[]);
@@ -202,8 +206,9 @@ fn shipped_scenario_renders_on_the_stellarium_photo() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let spec = halo::sim::parse_obstacles(&toml_path, &std::fs::read_to_string(&toml_path).unwrap())
-        .unwrap();
+    let spec =
+        halo::sim::parse_obstacles(&toml_path, &std::fs::read_to_string(&toml_path).unwrap())
+            .unwrap();
     let mut r = FrameSetReader::open(&out, ReadMode::Strict).unwrap();
     let set = r.next_set().unwrap().unwrap();
     assert_eq!(set.frames.iter().filter(|f| f.present).count(), 5);

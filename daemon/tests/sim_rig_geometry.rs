@@ -180,7 +180,9 @@ fn billboard_faces_the_origin() {
 fn obstacles_file_lists_every_error() {
     let text = "[[obstacle]]\nclass = \"\"\nimage = \"a.png\"\nbearing-deg = 1.0\n\
                 range-m = -1.0\nheight-m = 0.0\ncrop = [5, 5, 2, 9]\n";
-    let e = parse_obstacles(Path::new("o.toml"), text).unwrap_err().to_string();
+    let e = parse_obstacles(Path::new("o.toml"), text)
+        .unwrap_err()
+        .to_string();
     for want in [
         "o.toml: obstacle[0].class",
         "obstacle[0].range-m = -1",
@@ -208,7 +210,11 @@ fn cropped_equirect_photo_gets_sky_rows_at_the_same_scale() {
         },
         [100, 150, 200],
     );
-    let SourceProjection::Equirectangular { top_deg, bottom_deg } = p.projection else {
+    let SourceProjection::Equirectangular {
+        top_deg,
+        bottom_deg,
+    } = p.projection
+    else {
         panic!()
     };
     let per_deg = f64::from(h) / 101.25;

@@ -121,8 +121,8 @@ fn sim_rig(a: SimRigArgs) -> Result<(), (u8, String)> {
     let photo = Photo::from_rgba(w, h, &rgba, projection, a.sky);
     let mut obstacles = Vec::new();
     if let Some(path) = &a.obstacles {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| data(format!("{}: {e}", path.display())))?;
+        let text =
+            std::fs::read_to_string(path).map_err(|e| data(format!("{}: {e}", path.display())))?;
         let specs = parse_obstacles(path, &text).map_err(|e| (exit::CONFIG, e.to_string()))?;
         for spec in specs {
             let (pw, ph, rgb) = decode_rgb(&spec.image).map_err(data)?;
@@ -173,8 +173,17 @@ fn write(
         let truth = rig.render(n, &mut frames).map_err(|e| e.to_string())?;
         let ts = rig.timestamp_ns(n);
         for (i, (img, c)) in frames.iter().zip(&af.cameras).enumerate() {
-            w.write_raw(i, n, ts, PixelFormat::Rgb24, c.width, c.height, c.width * 3, img)
-                .map_err(|e| e.to_string())?;
+            w.write_raw(
+                i,
+                n,
+                ts,
+                PixelFormat::Rgb24,
+                c.width,
+                c.height,
+                c.width * 3,
+                img,
+            )
+            .map_err(|e| e.to_string())?;
         }
         let json = serde_json::to_vec(&truth).map_err(|e| e.to_string())?;
         w.write_json(JsonTopic::GroundTruth, n, ts, &json)

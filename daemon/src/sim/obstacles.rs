@@ -83,7 +83,11 @@ pub fn parse_obstacles(path: &Path, text: &str) -> Result<Vec<ObstacleSpec>, Obs
         }
         // Near the zenith the billboard's "up" is undefined.
         if !(o.elevation_deg.is_finite() && o.elevation_deg.abs() <= 80.0) {
-            bad("elevation-deg", o.elevation_deg.to_string(), "must lie in [-80, 80]");
+            bad(
+                "elevation-deg",
+                o.elevation_deg.to_string(),
+                "must lie in [-80, 80]",
+            );
         }
         if !positive(o.range_m) {
             bad("range-m", o.range_m.to_string(), "must be > 0");

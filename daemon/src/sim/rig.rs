@@ -78,7 +78,8 @@ impl Rig {
         for (index, c) in cameras.iter().enumerate() {
             let m = CameraModel::new(c).map_err(|source| RigError::Camera { index, source })?;
             let mut bg = vec![0; m.width() as usize * m.height() as usize * 3];
-            render_camera(&m, photo, &mut bg).map_err(|source| RigError::Render { index, source })?;
+            render_camera(&m, photo, &mut bg)
+                .map_err(|source| RigError::Render { index, source })?;
             models.push(m);
             backgrounds.push(bg);
         }
