@@ -165,8 +165,8 @@ fn billboard_faces_the_origin() {
     let o = obstacle(123.0, 10.0, 9.0, 2.0, 0.0);
     let pl = Placement::at(&o.spec, &o.patch, 0.0);
     let d = direction_from_az_el(123.0, 10.0);
-    for k in 0..3 {
-        assert!((pl.centre[k] - 9.0 * d[k]).abs() < 1e-12);
+    for (c, dk) in pl.centre.iter().zip(d) {
+        assert!((c - 9.0 * dk).abs() < 1e-12);
     }
     let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     assert!(dot(pl.right, d).abs() < 1e-12 && dot(pl.up, d).abs() < 1e-12);
