@@ -223,3 +223,26 @@ fn shipped_scenario_renders_on_the_stellarium_photo() {
     assert!(r.next_set().unwrap().is_some());
     assert!(r.next_set().unwrap().is_none());
 }
+
+/// The cameras of an airframe replay a sim-rig recording (what the embedded
+/// default does with the shipped one).
+#[test]
+fn airframe_cameras_replay_the_recording() {
+    use halo_hal::camera::{open_airframe, Camera, Pacing};
+    let s = scene();
+    let (o, path) = sim(&s, "replay.mcap", 3, &[]);
+    assert!(o.status.success());
+    let af = sim_5cam();
+    let pacing = Pacing::Max {
+        clock: halo_hal::clock::MockClock::new(0),
+    };
+    let mut cams = open_airframe(&af, Some(&path), pacing, ReadMode::Strict).unwrap();
+    assert_eq!(cams.len(), 5);
+    let mut buf = vec![0u8; 640 * 480 * 3];
+    for cam in &mut cams {
+        for _ in 0..3 {
+            let m = cam.next_frame(&mut buf).unwrap();
+            assert_eq!(m.len, buf.len());
+        }
+    }
+}
