@@ -8,6 +8,7 @@ mod detect;
 mod import;
 mod replay;
 mod run;
+mod sim_rig;
 mod stitch;
 mod tool_io;
 
@@ -51,6 +52,8 @@ pub enum Command {
     Detect(detect::DetectArgs),
     /// Refine camera extrinsics from image features; print residuals; write the airframe file.
     Calibrate(calibrate::CalibrateArgs),
+    /// Render the airframe's camera ring from a 360° photo, with obstacles and ground truth.
+    SimRig(sim_rig::SimRigArgs),
 }
 
 /// Parse, run, and map the outcome to a CONTRACT exit code.
@@ -75,5 +78,6 @@ pub fn main() -> ExitCode {
         Command::Stitch(args) => stitch::main(args),
         Command::Detect(args) => detect::main(args),
         Command::Calibrate(args) => calibrate::main(args),
+        Command::SimRig(args) => sim_rig::main(args),
     })
 }
