@@ -12,7 +12,10 @@ pub const CUP: u16 = 41;
 
 pub fn sim_airframe() -> Airframe {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/airframes/sim-5cam.toml");
-    halo_config::load(&p).unwrap()
+    let mut a = halo_config::load(&p).unwrap();
+    // The scenarios use the flight default (sim-5cam relaxes it for the CPU-only teacher).
+    a.avoidance.stale_after_ms = 300;
+    a
 }
 
 /// An obstacle on the ground, in the level frame.
