@@ -141,6 +141,9 @@ impl Notify {
         }
     }
     fn wait_for(&self, want: &str) -> Vec<String> {
+        self.wait_until(|m| m == want)
+    }
+    fn wait_until(&self, pred: impl Fn(&str) -> bool) -> Vec<String> {
         let mut seen = Vec::new();
         let mut buf = [0u8; 2048];
         loop {
@@ -149,7 +152,7 @@ impl Notify {
                 .recv(&mut buf)
                 .unwrap_or_else(|e| panic!("{e}; saw {seen:?}"));
             let m = String::from_utf8_lossy(&buf[..n]).into_owned();
-            let hit = m == want;
+            let hit = pred(&m);
             seen.push(m);
             if hit {
                 return seen;
@@ -205,6 +208,8 @@ fn run_notifies_ready_then_sigterm_exits_0_within_1s() {
     let notify = Notify::new();
     let mut child = start_daemon(&notify);
     notify.wait_for("READY=1");
+    // STATUS= carries health and the processing rate.
+    notify.wait_until(|m| m.starts_with("STATUS=") && m.contains(" fps,"));
     signal(&child, libc::SIGTERM);
     let (code, took) = wait_exit(&mut child, Duration::from_secs(1));
     assert_eq!(code, Some(0));

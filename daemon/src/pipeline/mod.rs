@@ -97,6 +97,8 @@ pub struct Daemon {
     stale_ns: u64,
     clock: Option<Arc<dyn Clock>>,
     cameras: Vec<String>,
+    /// (processed count, time) at the previous STATUS=, for the rate.
+    rate: Mutex<Option<(u64, std::time::Instant)>>,
 }
 
 impl Daemon {
@@ -318,10 +320,21 @@ impl Pipeline for Daemon {
 
     fn status(&self) -> String {
         let c = &self.counters;
+        let processed = c.processed.load(Ordering::Relaxed);
+        let now = std::time::Instant::now();
+        let mut rate = self.rate.lock().unwrap_or_else(|p| p.into_inner());
+        let fps = rate.map_or(0.0, |(n, t)| {
+            let dt = now.duration_since(t).as_secs_f64();
+            if dt > 0.0 {
+                processed.saturating_sub(n) as f64 / dt
+            } else {
+                0.0
+            }
+        });
+        *rate = Some((processed, now));
         format!(
-            "frame sets {}, processed {}, detector {:.0} ms",
+            "{fps:.1} fps, frame sets {}, processed {processed}, detector {:.0} ms",
             c.frame_sets.load(Ordering::Relaxed),
-            c.processed.load(Ordering::Relaxed),
             c.detect_us.load(Ordering::Relaxed) as f64 / 1000.0
         )
     }
