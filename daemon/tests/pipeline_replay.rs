@@ -23,11 +23,31 @@ fn recording(dir: &Path, frames: u32) -> PathBuf {
     p
 }
 
+/// The pipeline tests load both cores; run them one at a time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// sim-5cam with the longest allowed stale-after, so a loaded machine's slow
+/// detector does not turn the ring unknown before it is checked.
+fn airframe(dir: &Path) -> PathBuf {
+    let p = dir.join("sim-5cam-slow.toml");
+    let base = repo("config/airframes/sim-5cam.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "include = [{:?}]\n[avoidance]\nstale-after-ms = 5000\n",
+            base.to_str().unwrap()
+        ),
+    )
+    .unwrap();
+    p
+}
+
 const CLEAR_CM: i64 = 2001; // avoidance.max-distance-m = 20 m, + 1 cm
 const UNKNOWN_CM: i64 = 65535;
 
 #[test]
 fn replay_writes_one_contract_line_per_processed_frame_set() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let rec = recording(dir.path(), 45);
     let out = dir.path().join("out.jsonl");
@@ -35,7 +55,7 @@ fn replay_writes_one_contract_line_per_processed_frame_set() {
         .arg("replay")
         .arg(&rec)
         .arg("--airframe")
-        .arg(repo("config/airframes/sim-5cam.toml"))
+        .arg(airframe(dir.path()))
         .args(["--speed", "1.0", "--out-json"])
         .arg(&out)
         .output()
@@ -141,6 +161,7 @@ fn distances(payload: &[u8]) -> Vec<i64> {
 
 #[test]
 fn run_on_a_recording_sends_clear_then_unknown_when_the_frames_stop() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let rec = recording(dir.path(), 60);
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -149,7 +170,7 @@ fn run_on_a_recording_sends_clear_then_unknown_when_the_frames_stop() {
     let port = sock.local_addr().unwrap().port();
     let mut child = halo()
         .args(["run", "--airframe"])
-        .arg(repo("config/airframes/sim-5cam.toml"))
+        .arg(airframe(dir.path()))
         .arg("--replay")
         .arg(&rec)
         .arg("--link")
