@@ -15,5 +15,5 @@ mod validate;
 
 pub use address::{AddressError, LinkAddress};
 pub use error::{ConfigErrors, FieldError};
-pub use load::load;
+pub use load::{check, load};
 pub use types::*;

@@ -12,6 +12,21 @@ pub(crate) type Provenance = BTreeMap<String, PathBuf>;
 
 /// Load, merge and validate an airframe file. Errors name file, field, value and rule.
 pub fn load(path: &Path) -> Result<Airframe, ConfigErrors> {
+    match check(path)? {
+        Some(a) => Ok(a),
+        None => Err(ConfigErrors(vec![FieldError {
+            file: path.to_path_buf(),
+            field: "fragment".into(),
+            value: "true".into(),
+            rule: "a fragment is only for `include`; run an airframe file that includes it".into(),
+        }])),
+    }
+}
+
+/// Validate a file: `Some` for a complete airframe, `None` for a valid
+/// fragment (`fragment = true`: meant to be included, so keys it leaves out
+/// are not errors; what it does set is checked like any airframe's).
+pub fn check(path: &Path) -> Result<Option<Airframe>, ConfigErrors> {
     let mut loader = Loader::default();
     let mut table = Table::new();
     loader.load_into(path, &mut table, &mut Vec::new(), None);
@@ -27,8 +42,10 @@ pub fn load(path: &Path) -> Result<Airframe, ConfigErrors> {
     {
         return Err(ConfigErrors(errors));
     }
-    match crate::validate::validate(raw, &table, &loader.prov, path) {
-        Ok(a) if errors.is_empty() => Ok(a),
+    let fragment = loader.top_is_fragment;
+    match crate::validate::validate(raw, &table, &loader.prov, path, fragment) {
+        Ok(_) if errors.is_empty() && fragment => Ok(None),
+        Ok(a) if errors.is_empty() => Ok(Some(a)),
         Ok(_) => Err(ConfigErrors(errors)),
         Err(mut more) => {
             errors.append(&mut more.0);
@@ -41,6 +58,7 @@ pub fn load(path: &Path) -> Result<Airframe, ConfigErrors> {
 struct Loader {
     prov: Provenance,
     errors: Vec<FieldError>,
+    top_is_fragment: bool,
 }
 
 impl Loader {
@@ -100,6 +118,21 @@ impl Loader {
                 return;
             }
         };
+        // `fragment` describes the file itself, so it is never merged.
+        match table.remove("fragment") {
+            None => {}
+            Some(Value::Boolean(f)) => {
+                if named_by.is_none() {
+                    self.top_is_fragment = f;
+                }
+            }
+            Some(other) => self.errors.push(FieldError {
+                file: path.to_path_buf(),
+                field: "fragment".into(),
+                value: other.to_string(),
+                rule: "must be true or false".into(),
+            }),
+        }
         stack.push(canonical);
         if let Some(inc) = table.remove("include") {
             let dir = path.parent().unwrap_or(Path::new("."));

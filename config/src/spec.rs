@@ -43,6 +43,7 @@ const OPT: Option<&str> = Some("unset");
 
 pub const KEYS: &[KeySpec] = &[
     k("include", "array of path", "", N, N, Some("[]"), "Files merged first, in order; this file overrides them. Tables merge key by key; arrays (e.g. `[[camera]]`) are replaced whole."),
+    k("fragment", "bool", "", N, N, Some("false"), "This file is only for `include` (like defaults.toml): keys it leaves out are not errors, and `halo run` refuses it."),
     k("vehicle.name", "string", "", N, N, None, "Airframe name, shown in logs and STATUSTEXT."),
     k("vehicle.radius-m", "float", "m", v(0.05), v(5.0), None, "Radius of the sphere enclosing the vehicle with props; obstacles are inflated by it."),
     k("link.address", "string", "", N, N, None, "`serial:PATH:BAUD`, `udpin:IP:PORT`, `udpout:IP:PORT` or `tcpout:HOST:PORT`."),

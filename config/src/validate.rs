@@ -13,11 +13,16 @@ struct Ctx<'a> {
     prov: &'a Provenance,
     top: &'a Path,
     errors: Vec<FieldError>,
+    /// A fragment may leave out anything; what it sets is still checked.
+    fragment: bool,
 }
 
 impl Ctx<'_> {
     fn err(&mut self, field: &str, rule: impl Into<String>) {
         let value = lookup(self.table, field).map_or("<missing>".into(), |v| v.to_string());
+        if self.fragment && value == "<missing>" {
+            return;
+        }
         self.errors.push(FieldError {
             file: origin(self.prov, field, self.top),
             field: field.to_owned(),
@@ -145,12 +150,14 @@ pub(crate) fn validate(
     table: &Table,
     prov: &Provenance,
     top: &Path,
+    fragment: bool,
 ) -> Result<Airframe, ConfigErrors> {
     let mut c = Ctx {
         table,
         prov,
         top,
         errors: Vec::new(),
+        fragment,
     };
     let vehicle = vehicle(&mut c, raw.vehicle.unwrap_or_default());
     let link = link(&mut c, raw.link.unwrap_or_default());

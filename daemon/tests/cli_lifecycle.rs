@@ -27,10 +27,9 @@ fn free_udp_port() -> u16 {
 fn check_config_accepts_the_shipped_airframes() {
     let mut cmd = halo();
     cmd.arg("check-config");
+    // `halo check-config config/airframes/*.toml`: the fragment too.
     for f in ["defaults", "sim-5cam", "x500-jetson-5cam"] {
-        if f != "defaults" {
-            cmd.arg(repo(&format!("config/airframes/{f}.toml")));
-        }
+        cmd.arg(repo(&format!("config/airframes/{f}.toml")));
     }
     let out = cmd.output().unwrap();
     assert_eq!(
@@ -40,7 +39,16 @@ fn check_config_accepts_the_shipped_airframes() {
         String::from_utf8_lossy(&out.stderr)
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(stdout.matches(": ok").count(), 2, "{stdout}");
+    assert_eq!(stdout.matches(": ok").count(), 3, "{stdout}");
+    assert!(stdout.contains("defaults.toml: ok (fragment"), "{stdout}");
+    // A fragment is not something to run.
+    let out = halo()
+        .args(["run", "--airframe"])
+        .arg(repo("config/airframes/defaults.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(78));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("fragment"));
 }
 
 #[test]

@@ -5,8 +5,9 @@ use std::path::PathBuf;
 pub fn main(files: &[PathBuf]) -> u8 {
     let mut bad = false;
     for f in files {
-        match halo_config::load(f) {
-            Ok(a) => println!(
+        match halo_config::check(f) {
+            Ok(None) => println!("{}: ok (fragment, for include)", f.display()),
+            Ok(Some(a)) => println!(
                 "{}: ok ({}, {} cameras, link {})",
                 f.display(),
                 a.vehicle.name,
