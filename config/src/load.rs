@@ -121,11 +121,8 @@ impl Loader {
         // `fragment` describes the file itself, so it is never merged.
         match table.remove("fragment") {
             None => {}
-            Some(Value::Boolean(f)) => {
-                if named_by.is_none() {
-                    self.top_is_fragment = f;
-                }
-            }
+            Some(Value::Boolean(f)) if named_by.is_none() => self.top_is_fragment = f,
+            Some(Value::Boolean(_)) => {}
             Some(other) => self.errors.push(FieldError {
                 file: path.to_path_buf(),
                 field: "fragment".into(),
