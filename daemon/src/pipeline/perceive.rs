@@ -137,8 +137,7 @@ impl Stage for PerceiveStage {
                 .last_processed_set_ns
                 .store(pano.stamp_ns, Ordering::Relaxed);
             self.slot.give_back(pano);
-            if let (Some(link), Some(s)) = (&self.link, snapshot) {
-                let state = vehicle::state(&s, now_ns);
+            if let (Some(link), Some(_)) = (&self.link, snapshot) {
                 if let Some(Ok(cmd)) = self.avoider.plan(ns_to_s(now_ns), &state) {
                     let sp = VelocitySetpoint {
                         vx: cmd.velocity_mps[0],

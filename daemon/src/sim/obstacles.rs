@@ -211,12 +211,6 @@ impl Patch {
             px(x0, y0 + 1),
             px(x0 + 1, y0 + 1),
         );
-        let mut out = [0u8; 3];
-        for k in 0..3 {
-            let top = f64::from(a[k]) * (1.0 - fx) + f64::from(b[k]) * fx;
-            let bot = f64::from(c[k]) * (1.0 - fx) + f64::from(d[k]) * fx;
-            out[k] = (top * (1.0 - fy) + bot * fy).round().clamp(0.0, 255.0) as u8;
-        }
-        out
+        crate::stitch::render::bilinear_rgb([a, b, c, d], fx, fy)
     }
 }

@@ -107,13 +107,30 @@ impl SourceImage<'_> {
             px(x0, y0 + 1),
             px(x0 + 1, y0 + 1),
         );
-        let mut out = [0u8; 3];
-        for k in 0..3 {
-            let top = f64::from(a[k]) * (1.0 - fx) + f64::from(b[k]) * fx;
-            let bot = f64::from(c[k]) * (1.0 - fx) + f64::from(d[k]) * fx;
-            out[k] = (top * (1.0 - fy) + bot * fy).round().clamp(0.0, 255.0) as u8;
-        }
-        out
+        bilinear_rgb([a, b, c, d], fx, fy)
+    }
+}
+
+/// Bilinear mix of the four RGB neighbours `[top-left, top-right,
+/// bottom-left, bottom-right]` at fractional offsets `fx`, `fy`.
+pub fn bilinear_rgb(q: [[u8; 3]; 4], fx: f64, fy: f64) -> [u8; 3] {
+    let mut out = [0u8; 3];
+    for k in 0..3 {
+        let top = f64::from(q[0][k]) * (1.0 - fx) + f64::from(q[1][k]) * fx;
+        let bot = f64::from(q[2][k]) * (1.0 - fx) + f64::from(q[3][k]) * fx;
+        out[k] = (top * (1.0 - fy) + bot * fy).round().clamp(0.0, 255.0) as u8;
+    }
+    out
+}
+
+fn check_out(out: &[u8], w: usize, h: usize) -> Result<(), RenderError> {
+    if out.len() == w * h * 3 {
+        Ok(())
+    } else {
+        Err(RenderError::OutputSize {
+            expected: w * h * 3,
+            got: out.len(),
+        })
     }
 }
 
@@ -127,12 +144,7 @@ pub fn render_camera(
 ) -> Result<usize, RenderError> {
     src.check()?;
     let (w, h) = (model.width() as usize, model.height() as usize);
-    if out.len() != w * h * 3 {
-        return Err(RenderError::OutputSize {
-            expected: w * h * 3,
-            got: out.len(),
-        });
-    }
+    check_out(out, w, h)?;
     let mut covered = 0;
     for (i, px) in out.chunks_exact_mut(3).enumerate() {
         let p = [(i % w) as f64, (i / w) as f64];
@@ -158,12 +170,7 @@ pub fn render_panorama(
 ) -> Result<usize, RenderError> {
     src.check()?;
     let (w, h) = (map.width() as usize, map.height() as usize);
-    if out.len() != w * h * 3 {
-        return Err(RenderError::OutputSize {
-            expected: w * h * 3,
-            got: out.len(),
-        });
-    }
+    check_out(out, w, h)?;
     let mut covered = 0;
     for (i, px) in out.chunks_exact_mut(3).enumerate() {
         let (az, el) = map.pixel_center((i % w) as u32, (i / w) as u32);
