@@ -102,6 +102,7 @@ pub struct RawDetector {
     pub input_scale: Option<f64>,
     pub fp16: Option<bool>,
     pub tile_overlap_px: Option<i64>,
+    pub panorama_tile_deg: Option<f64>,
     pub onnxruntime: Option<String>,
 }
 
@@ -118,6 +119,10 @@ pub struct RawAvoidance {
     pub max_yaw_rate_dps: Option<f64>,
     pub cruise_velocity_mps: Option<Vec<f64>>,
     pub guide_angle_deg: Option<f64>,
+    pub lookahead_s: Option<f64>,
+    pub brake_time_s: Option<f64>,
+    pub ttc_slow_s: Option<f64>,
+    pub ttc_stop_s: Option<f64>,
     pub setpoint_hz: Option<f64>,
     pub setpoint_frame: Option<String>,
     pub confirm_hits: Option<i64>,

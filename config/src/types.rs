@@ -171,6 +171,8 @@ pub struct Detector {
     pub input_scale: f64,
     pub fp16: bool,
     pub tile_overlap_px: u32,
+    /// Degrees of azimuth per panorama tile.
+    pub panorama_tile_deg: f64,
     /// Where to find libonnxruntime when `ORT_DYLIB_PATH` is not set.
     pub onnxruntime: Option<PathBuf>,
 }
@@ -219,6 +221,12 @@ pub struct Avoidance {
     /// Desired velocity when the autopilot gives none (body FRD, m/s).
     pub cruise_velocity_mps: Option<[f64; 3]>,
     pub guide_angle_deg: f64,
+    /// Seconds of travel a direction must be clear for.
+    pub lookahead_s: f64,
+    /// Seconds of travel at max speed over which the setpoint brakes.
+    pub brake_time_s: f64,
+    pub ttc_slow_s: f64,
+    pub ttc_stop_s: f64,
     pub setpoint_hz: f64,
     pub setpoint_frame: SetpointFrame,
     pub confirm_hits: u32,

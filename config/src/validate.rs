@@ -560,6 +560,7 @@ fn detector(c: &mut Ctx, r: RawDetector) -> Detector {
         input_scale: c.float("detector.input-scale", r.input_scale),
         fp16: r.fp16.unwrap_or(false),
         tile_overlap_px,
+        panorama_tile_deg: c.float("detector.panorama-tile-deg", r.panorama_tile_deg),
         onnxruntime: r.onnxruntime.map(|p| c.path("detector.onnxruntime", &p)),
     }
 }
@@ -576,6 +577,14 @@ fn avoidance(c: &mut Ctx, r: RawAvoidance) -> Avoidance {
     let cruise_velocity_mps = r
         .cruise_velocity_mps
         .and_then(|v| c.floats::<3>("avoidance.cruise-velocity-mps", &v));
+    let ttc_slow_s = c.float("avoidance.ttc-slow-s", r.ttc_slow_s);
+    let ttc_stop_s = c.float("avoidance.ttc-stop-s", r.ttc_stop_s);
+    if ttc_stop_s >= ttc_slow_s {
+        c.err(
+            "avoidance.ttc-stop-s",
+            format!("must be less than avoidance.ttc-slow-s = {ttc_slow_s}"),
+        );
+    }
     Avoidance {
         min_distance_m,
         max_distance_m,
@@ -588,6 +597,10 @@ fn avoidance(c: &mut Ctx, r: RawAvoidance) -> Avoidance {
         max_yaw_rate_dps: c.float("avoidance.max-yaw-rate-dps", r.max_yaw_rate_dps),
         cruise_velocity_mps,
         guide_angle_deg: c.float("avoidance.guide-angle-deg", r.guide_angle_deg),
+        lookahead_s: c.float("avoidance.lookahead-s", r.lookahead_s),
+        brake_time_s: c.float("avoidance.brake-time-s", r.brake_time_s),
+        ttc_slow_s,
+        ttc_stop_s,
         setpoint_hz: c.float("avoidance.setpoint-hz", r.setpoint_hz),
         setpoint_frame: c.choice(
             "avoidance.setpoint-frame",

@@ -47,6 +47,16 @@ fn amd64_package_lists_installs_and_verifies() {
         );
     }
     assert!(
+        listing
+            .lines()
+            .any(|l| l.ends_with("/usr/share/halo/models/centernet-mbv3-coco.onnx")),
+        "the default model is missing:\n{listing}"
+    );
+    assert!(
+        !listing.contains("random"),
+        "test-only random-weight models shipped:\n{listing}"
+    );
+    assert!(
         listing.lines().all(|l| l.contains("root/root")),
         "{listing}"
     );

@@ -8,15 +8,20 @@ use halo::detect::{Detector, Mask, PanoDetection, PanoramaGeometry, RgbImage, MA
 
 const PERSON: u16 = 0;
 
-/// person.jpg scaled to the panorama height, pasted with column offset `shift` (wrapping)
-/// on a grey panorama; returns the panorama and the person's reference box centre x.
-fn panorama(geom: &PanoramaGeometry, shift: i64) -> (Vec<u8>, f64) {
+/// person.jpg scaled to the panorama height and, like a real scene on this
+/// panorama, squeezed horizontally by its row/column aspect; pasted (wrapping) with
+/// its reference box centred on column `centre` of a grey panorama. Returns the
+/// panorama and that centre.
+fn panorama(geom: &PanoramaGeometry, centre: f64) -> (Vec<u8>, f64) {
     let src = image::open(fixtures().join("person.jpg"))
         .unwrap()
         .into_rgb8();
     let s = f64::from(geom.height) / f64::from(src.height());
-    let sw = (f64::from(src.width()) * s).round() as u32;
+    let sx = s / geom.row_col_aspect();
+    let sw = (f64::from(src.width()) * sx).round() as u32;
     let src = image::imageops::resize(&src, sw, geom.height, image::imageops::FilterType::Triangle);
+    // Hand-labelled person box in person.jpg: x 190..275.
+    let shift = (centre - (190.0 + 275.0) / 2.0 * sx).round() as i64;
     let (w, h) = (geom.width as i64, geom.height as usize);
     let mut pano = vec![128u8; w as usize * h * 3];
     for y in 0..h {
@@ -26,8 +31,7 @@ fn panorama(geom: &PanoramaGeometry, shift: i64) -> (Vec<u8>, f64) {
             pano[(y * w as usize + dx) * 3..][..3].copy_from_slice(&px);
         }
     }
-    // Hand-labelled person box in person.jpg: x 190..275.
-    let centre = (190.0 + 275.0) / 2.0 * s + shift as f64;
+    let centre = (190.0 + 275.0) / 2.0 * sx + shift as f64;
     (pano, centre.rem_euclid(w as f64))
 }
 
@@ -50,8 +54,8 @@ fn person_on_the_seam_is_reported_once_at_the_right_bearing() {
     let mut det = Detector::new(&af.detector).unwrap();
     let mut out = heapless::Vec::new();
     // Person centred on 0° (straddling the seam), then at 100° as a control.
-    for (shift, name) in [(-281, "seam"), (288, "control")] {
-        let (pano, cx) = panorama(&geom, shift);
+    for (centre, name) in [(0.0, "seam"), (569.0, "control")] {
+        let (pano, cx) = panorama(&geom, centre);
         let img = RgbImage {
             width: geom.width,
             height: geom.height,
@@ -70,9 +74,9 @@ fn person_on_the_seam_is_reported_once_at_the_right_bearing() {
         );
         assert!(p[0].obstacle);
         assert!((0.0..360.0).contains(&p[0].bearing_deg));
-        // Person box is ~100 px wide at 2048 px / 360°.
+        // Person box is ~40 px wide at 2048 px / 360°.
         assert!(
-            p[0].width_deg > 10.0 && p[0].width_deg < 25.0,
+            p[0].width_deg > 4.0 && p[0].width_deg < 12.0,
             "{}",
             p[0].width_deg
         );
@@ -95,7 +99,7 @@ fn detections_in_invalid_mask_regions_are_dropped() {
     let af = airframe();
     let geom = PanoramaGeometry::from_config(&af.panorama);
     let mut det = Detector::new(&af.detector).unwrap();
-    let (pano, cx) = panorama(&geom, 288);
+    let (pano, cx) = panorama(&geom, 569.0);
     let img = RgbImage {
         width: geom.width,
         height: geom.height,
@@ -159,9 +163,15 @@ fn wrong_frame_size_is_rejected() {
 #[test]
 fn object_wider_than_the_overlap_on_the_seam_is_one_merged_box() {
     // The white horse of horses.jpg (x 0..316 at 512 px height) centred on 0°: no tile
-    // holds it whole, so it is seen as fragments that must merge into one box.
-    let af = airframe();
+    // holds it whole, so it is seen as fragments that must merge into one box. The
+    // panorama is made wide enough for square pixels (photo pasted unsqueezed) and
+    // tiles narrow (20° asks for less than the height allows: 512-column tiles).
+    let mut af = airframe();
+    let g = PanoramaGeometry::from_config(&af.panorama);
+    af.panorama.width = (f64::from(g.width) * g.row_col_aspect()).round() as u32;
+    af.detector.panorama_tile_deg = 20.0;
     let geom = PanoramaGeometry::from_config(&af.panorama);
+    assert!((geom.row_col_aspect() - 1.0).abs() < 1e-3);
     let src = image::open(fixtures().join("horses.jpg"))
         .unwrap()
         .into_rgb8();
@@ -187,17 +197,21 @@ fn object_wider_than_the_overlap_on_the_seam_is_one_merged_box() {
         .unwrap();
     let horses: Vec<_> = out.iter().filter(|d| d.class_id == 17).collect();
     eprintln!("{horses:#?}");
-    // Only the white horse straddles the seam; truth: x -158..158, i.e. 0° ± 27.8°.
+    // Only the white horse straddles the seam; truth: x -158..158.
     let w = geom.width as f32;
+    let truth_deg = 316.0 * 360.0 / f64::from(geom.width);
     let on_seam: Vec<_> = horses
         .iter()
         .filter(|d| d.bbox[0] < 0.0 || d.bbox[2] > w)
         .collect();
     assert_eq!(on_seam.len(), 1, "{horses:?}");
     let white = on_seam[0];
-    assert!(angle_diff(white.bearing_deg, 0.0) < 4.0, "{white:?}");
     assert!(
-        white.width_deg > 48.0 && white.width_deg < 64.0,
+        angle_diff(white.bearing_deg, 0.0) < 0.07 * truth_deg,
+        "{white:?}"
+    );
+    assert!(
+        white.width_deg > 0.86 * truth_deg && white.width_deg < 1.15 * truth_deg,
         "merged box should span the horse: {white:?}"
     );
 }

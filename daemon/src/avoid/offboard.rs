@@ -7,7 +7,7 @@
 
 use super::geometry::{bin_centre_deg, bin_of, diff_deg, level_to_ned, ned_to_level};
 use super::sectors::UNKNOWN_CM;
-use super::{SectorMap, Track, VehicleState, BIN_DEG, NUM_BINS};
+use super::{SectorMap, Track, VehicleState, BIN_DEG, MAX_TRACKS, NUM_BINS};
 use halo_config::{Airframe, SetpointFrame};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -21,6 +21,8 @@ pub struct OffboardParams {
     pub frame: SetpointFrame,
     /// Closer than this (sector distance) a direction is blocked at any speed.
     pub stop_distance_m: f32,
+    /// Vehicle radius plus margin: how far a closing track's bearing is widened.
+    pub inflation_m: f32,
     /// Speed falls linearly from full at this distance to zero at `stop_distance_m`.
     pub slow_distance_m: f32,
     /// A direction must be clear for this many seconds of travel.
@@ -45,11 +47,11 @@ impl OffboardParams {
             cruise_velocity_mps: av.cruise_velocity_mps.map(|v| v.map(|c| c as f32)),
             frame: av.setpoint_frame,
             stop_distance_m: stop,
-            // Three seconds of travel at full speed to brake in.
-            slow_distance_m: stop + 3.0 * max_speed,
-            lookahead_s: 2.0,
-            ttc_slow_s: 4.0,
-            ttc_stop_s: 1.0,
+            inflation_m: (a.vehicle.radius_m + av.sector_inflation_m) as f32,
+            slow_distance_m: stop + av.brake_time_s as f32 * max_speed,
+            lookahead_s: av.lookahead_s as f32,
+            ttc_slow_s: av.ttc_slow_s as f32,
+            ttc_stop_s: av.ttc_stop_s as f32,
             max_state_age_s: 0.5,
         }
     }
@@ -142,15 +144,26 @@ impl Planner {
             return self.finish([0.0, 0.0, vz], SetpointMode::Clear, want, yaw);
         }
         let clearance = p.stop_distance_m.max(speed * p.lookahead_s);
-        let Some(heading) = self.choose(map, want, clearance) else {
+        // Something that will reach us within ttc_slow_s blocks its bearings
+        // however far it still is: steer round it, not only brake for it.
+        let mut tracks_near: heapless::Vec<&Track, MAX_TRACKS> = heapless::Vec::new();
+        let mut closing: heapless::Vec<(f32, f32), MAX_TRACKS> = heapless::Vec::new();
+        for t in tracks.into_iter().filter(|t| t.confirmed) {
+            if t.ttc_s.is_some_and(|ttc| ttc < p.ttc_slow_s) && t.range_m > 1e-3 {
+                let half = t.half_width_deg + (p.inflation_m / t.range_m).atan().to_degrees();
+                let _ = closing.push((t.bearing_deg, half));
+            }
+            let _ = tracks_near.push(t);
+        }
+        let Some(heading) = self.choose(map, want, clearance, &closing) else {
             return Ok(self.hover(want));
         };
         let near = nearest_m(map, heading);
         let span = (p.slow_distance_m - p.stop_distance_m).max(1e-3);
         let by_distance = ((near - p.stop_distance_m) / span).clamp(0.0, 1.0);
-        let ttc = tracks
-            .into_iter()
-            .filter(|t| t.confirmed && diff_deg(t.bearing_deg, heading).abs() < 90.0)
+        let ttc = tracks_near
+            .iter()
+            .filter(|t| diff_deg(t.bearing_deg, heading).abs() < 90.0)
             .filter_map(|t| t.ttc_s)
             .fold(f32::INFINITY, f32::min);
         let tspan = (p.ttc_slow_s - p.ttc_stop_s).max(1e-3);
@@ -167,10 +180,18 @@ impl Planner {
         self.finish([v * c, v * s, vz], mode, heading, yaw)
     }
 
-    /// Nearest free bearing to `want` within the guide angle, in 5° steps.
-    fn choose(&mut self, map: &SectorMap, want: f32, clearance: f32) -> Option<f32> {
+    /// Nearest free bearing to `want` within the guide angle, in 5° steps;
+    /// `closing` lists (bearing, half-width) of tracks about to arrive.
+    fn choose(
+        &mut self,
+        map: &SectorMap,
+        want: f32,
+        clearance: f32,
+        closing: &[(f32, f32)],
+    ) -> Option<f32> {
         let steps = (self.params.guide_angle_deg / BIN_DEG).floor() as i32;
-        if free(map, want, clearance) {
+        let open = |b: f32| free(map, b, clearance) && !closing_blocks(closing, b);
+        if open(want) {
             return Some(want);
         }
         for k in 1..=steps {
@@ -178,7 +199,7 @@ impl Planner {
             let first = self.last_side;
             for side in [first, -first] {
                 let b = want + side * off;
-                if free(map, b, clearance) {
+                if open(b) {
                     self.last_side = side;
                     return Some(b);
                 }
@@ -238,6 +259,14 @@ fn free(map: &SectorMap, bearing: f32, clearance: f32) -> bool {
     [NUM_BINS - 1, 0, 1]
         .iter()
         .all(|&o| bin_m(map, b + o) > clearance)
+}
+
+/// Whether a closing track overlaps the bins `free` looks at (bin ± 1).
+fn closing_blocks(closing: &[(f32, f32)], bearing: f32) -> bool {
+    let reach = 1.5 * BIN_DEG;
+    closing
+        .iter()
+        .any(|&(b, half)| diff_deg(b, bearing).abs() < half + reach)
 }
 
 /// Nearest known obstacle within ±90° of `heading` (infinite if none).

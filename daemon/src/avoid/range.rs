@@ -31,6 +31,11 @@ pub struct RangedDetection {
     pub range_m: f32,
     /// One-sigma uncertainty of `range_m`.
     pub sigma_m: f32,
+    /// The part of `sigma_m` that changes from frame to frame (box-edge
+    /// jitter). The rest (the object's real height against the class's
+    /// nominal one, height-above-ground and attitude offsets) stays put from
+    /// frame to frame, so the tracker filters on this part only.
+    pub noise_sigma_m: f32,
     pub method: RangeMethod,
 }
 
@@ -96,7 +101,7 @@ impl RangeParams {
                 .and_then(|h| self.by_ground(h, bottom)),
             _ => None,
         };
-        let ((range_m, sigma_m), method) = match (by_class, by_ground) {
+        let ((range_m, sigma_m, noise_sigma_m), method) = match (by_class, by_ground) {
             (Some(c), Some(g)) if g.0 < c.0 => (g, RangeMethod::GroundPlane),
             (Some(c), _) => (c, RangeMethod::ClassHeight),
             (None, Some(g)) => (g, RangeMethod::GroundPlane),
@@ -108,13 +113,15 @@ impl RangeParams {
             elevation_deg,
             range_m,
             sigma_m,
+            noise_sigma_m,
             method,
         })
     }
 
     /// Horizontal distance at which an object of the class's height spans
     /// the box from `bottom` to `top` (level elevations, degrees).
-    fn by_class_height(&self, class_id: u16, top: f32, bottom: f32) -> Option<(f32, f32)> {
+    /// Returns (range, sigma, per-frame sigma).
+    fn by_class_height(&self, class_id: u16, top: f32, bottom: f32) -> Option<(f32, f32, f32)> {
         let span = top.to_radians().tan() - bottom.to_radians().tan();
         if span.is_nan() || span <= 1e-4 {
             return None;
@@ -123,10 +130,11 @@ impl RangeParams {
         // Both edges err independently.
         let span_sigma = core::f32::consts::SQRT_2 * self.edge_sigma_deg.to_radians();
         let rel = self.height_rel_sigma.hypot(span_sigma / span);
-        Some((d, d * rel))
+        Some((d, d * rel, d * span_sigma / span))
     }
 
-    fn by_ground(&self, hag_m: f32, bottom: f32) -> Option<(f32, f32)> {
+    /// Returns (range, sigma, per-frame sigma).
+    fn by_ground(&self, hag_m: f32, bottom: f32) -> Option<(f32, f32, f32)> {
         let dep = -bottom;
         if !(hag_m > 0.0 && hag_m.is_finite()) || dep < self.min_depression_deg || dep >= 90.0 {
             return None;
@@ -138,8 +146,10 @@ impl RangeParams {
             .attitude_sigma_deg
             .hypot(self.edge_sigma_deg)
             .to_radians();
-        let sigma = (sh / t.tan()).hypot(hag_m * st / (t.sin() * t.sin()));
-        Some((d, sigma))
+        let sin2 = t.sin() * t.sin();
+        let sigma = (sh / t.tan()).hypot(hag_m * st / sin2);
+        let noise = hag_m * self.edge_sigma_deg.to_radians() / sin2;
+        Some((d, sigma, noise))
     }
 }
 

@@ -95,6 +95,7 @@ mod tests {
             elevation_deg: 1.5,
             range_m: 8.0,
             sigma_m: 1.6,
+            noise_sigma_m: 0.3,
             method: RangeMethod::ClassHeight,
         };
         let mut unknown = r;

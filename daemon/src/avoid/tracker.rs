@@ -86,6 +86,8 @@ struct Slot {
     kf: Kf,
     track: Track,
     half_width_m: f32,
+    /// The frame-to-frame constant part of the latest detection's range error.
+    bias_sigma_m: f32,
 }
 
 /// What one update did.
@@ -233,13 +235,17 @@ impl Tracker {
         stats
     }
 
-    fn measurement(&self, d: &RangedDetection) -> ([f64; 2], M2) {
+    /// Position and covariance of a detection. The filter takes only the
+    /// frame-to-frame noise (`gate == false`); gating allows the whole error,
+    /// so a class flip that changes the nominal height does not split a track.
+    fn measurement(&self, d: &RangedDetection, gate: bool) -> ([f64; 2], M2) {
         let r = f64::from(d.range_m);
         let b = f64::from(d.bearing_deg).to_radians();
+        let sigma = if gate { d.sigma_m } else { d.noise_sigma_m };
         let cov = polar_cov(
             r,
             b,
-            f64::from(d.sigma_m).max(0.05),
+            f64::from(sigma).max(0.05),
             self.params.bearing_sigma_deg.to_radians(),
         );
         ([r * b.cos(), r * b.sin()], cov)
@@ -248,7 +254,7 @@ impl Tracker {
     fn fill_costs(&mut self, dets: &[RangedDetection]) {
         for i in 0..self.slots.len() {
             for (j, d) in dets.iter().enumerate() {
-                let (z, r) = self.measurement(d);
+                let (z, r) = self.measurement(d, true);
                 let s = &self.slots[i];
                 let d2 = if s.track.class_id == d.detection.class_id {
                     s.kf.distance2(z, &r)
@@ -265,11 +271,12 @@ impl Tracker {
     }
 
     fn correct(&mut self, i: usize, d: &RangedDetection) {
-        let (z, r) = self.measurement(d);
+        let (z, r) = self.measurement(d, false);
         let (alpha, confirm) = (self.params.width_alpha, self.params.confirm_hits);
         let s = &mut self.slots[i];
         s.kf.update(z, &r);
         s.half_width_m = (1.0 - alpha) * s.half_width_m + alpha * measured_half_width(d);
+        s.bias_sigma_m = bias_sigma(d);
         let t = &mut s.track;
         t.hits += 1;
         t.misses = 0;
@@ -293,7 +300,7 @@ impl Tracker {
                 None => return false,
             }
         }
-        let (z, r) = self.measurement(d);
+        let (z, r) = self.measurement(d, false);
         let v = self.params.init_velocity_sigma;
         let track = Track {
             id: self.next_id,
@@ -314,9 +321,16 @@ impl Tracker {
             kf: Kf::new(z, &r, v * v),
             track,
             half_width_m: measured_half_width(d),
+            bias_sigma_m: bias_sigma(d),
         };
         self.slots.push(slot).is_ok()
     }
+}
+
+fn bias_sigma(d: &RangedDetection) -> f32 {
+    (d.sigma_m * d.sigma_m - d.noise_sigma_m * d.noise_sigma_m)
+        .max(0.0)
+        .sqrt()
 }
 
 fn measured_half_width(d: &RangedDetection) -> f32 {
@@ -346,7 +360,7 @@ fn refresh(s: &mut Slot, v_vehicle: [f64; 2], min_closing: f32) {
     };
     let p = &s.kf.p;
     let var = ux * ux * p[0][0] + 2.0 * ux * uy * p[0][1] + uy * uy * p[1][1];
-    t.range_sigma_m = var.max(0.0).sqrt() as f32;
+    t.range_sigma_m = (var.max(0.0).sqrt() as f32).hypot(s.bias_sigma_m);
     t.half_width_deg = if range > 1e-6 {
         (s.half_width_m / range).atan().to_degrees()
     } else {

@@ -43,6 +43,18 @@ impl PanoramaGeometry {
             * f64::from(self.height)
     }
 
+    /// Rows per degree of elevation over columns per degree of azimuth, taken at
+    /// the horizon (or the band's edge nearest it), where obstacles are.
+    pub fn row_col_aspect(&self) -> f64 {
+        let (top, bottom) = (self.tan_top.atan(), self.tan_bottom.atan());
+        let el = 0.0_f64.clamp(bottom.min(top), bottom.max(top));
+        // d(row)/d(el) = H / (tan top − tan bottom) · sec²(el), per radian.
+        let rows =
+            f64::from(self.height) / (self.tan_top - self.tan_bottom).abs() / el.cos().powi(2);
+        let cols = f64::from(self.width) / std::f64::consts::TAU;
+        rows / cols
+    }
+
     /// Panorama x coordinate of azimuth `az_deg`.
     pub fn x_of_azimuth(&self, az_deg: f64) -> f64 {
         az_deg.rem_euclid(360.0) / 360.0 * f64::from(self.width)

@@ -5,6 +5,7 @@ use super::error::RunError;
 use super::geometry::PanoramaGeometry;
 use super::pipeline::{Detector, Timing};
 use super::preprocess::RgbImage;
+use super::tiling::PanoTiling;
 use std::time::Instant;
 
 /// Most detections one panorama can yield (`detector.max-detections` ≤ this).
@@ -93,7 +94,11 @@ impl Detector {
                 });
             }
         }
-        self.run_tiles(pano, true)?;
+        let tiling = PanoTiling {
+            tile_deg: self.panorama_tile_deg,
+            row_col_aspect: geometry.row_col_aspect(),
+        };
+        self.run_tiles(pano, Some(tiling))?;
         let t0 = Instant::now();
         out.clear();
         let deg_per_px = 360.0 / f64::from(geometry.width);

@@ -4,9 +4,9 @@
 use super::decode::{decode, Candidate, CUT_LEFT, CUT_RIGHT};
 use super::error::{LoadError, RunError};
 use super::nms::{merge_fragments, nms_in_place};
-use super::preprocess::{InputFormat, RgbImage, TileSampler};
+use super::preprocess::{InputFormat, Placement, RgbImage, TileSampler};
 use super::runtime::{check_session, open_session, ModelIo};
-use super::tiling::plan_tiles;
+use super::tiling::{plan_panorama_tiles, plan_tiles, PanoTiling};
 use halo_config::{Detector as DetectorCfg, DetectorFormat};
 use ort::session::Session;
 use ort::value::TensorRef;
@@ -38,6 +38,7 @@ struct Plan {
     width: u32,
     height: u32,
     wrap: bool,
+    pano: Option<PanoTiling>,
     samplers: Vec<TileSampler>,
 }
 
@@ -53,6 +54,7 @@ pub struct Detector {
     nms_iou: f32,
     max_detections: usize,
     overlap_px: u32,
+    pub(crate) panorama_tile_deg: f64,
     plan: Option<Plan>,
     input: Vec<f32>,
     input_f16: Vec<half::f16>,
@@ -75,6 +77,7 @@ impl Detector {
             nms_iou: cfg.nms_iou_threshold as f32,
             max_detections: usize::try_from(cfg.max_detections).unwrap_or(usize::MAX),
             overlap_px: cfg.tile_overlap_px,
+            panorama_tile_deg: cfg.panorama_tile_deg,
             plan: None,
             input: Vec::new(),
             input_f16: Vec::new(),
@@ -140,22 +143,34 @@ impl Detector {
         Ok((shape.to_vec(), data.to_vec()))
     }
 
-    /// Build tiles and buffers for `width`×`height` images; the per-frame path then
-    /// allocates nothing. Called automatically when the size changes.
-    pub fn prepare(&mut self, width: u32, height: u32, wrap: bool) {
-        if self
-            .plan
-            .as_ref()
-            .is_some_and(|p| p.width == width && p.height == height && p.wrap == wrap)
-        {
+    /// Build tiles and buffers for `width`×`height` images (`pano`: a wrapping
+    /// panorama, tiled with square angular pixels); the per-frame path then
+    /// allocates nothing. Called automatically when the geometry changes.
+    pub fn prepare(&mut self, width: u32, height: u32, pano: Option<PanoTiling>) {
+        let wrap = pano.is_some();
+        if self.plan.as_ref().is_some_and(|p| {
+            p.width == width && p.height == height && p.wrap == wrap && p.pano == pano
+        }) {
             return;
         }
         let f = &self.input_fmt;
-        let crops = plan_tiles(width, height, f.width, f.height, self.overlap_px, wrap);
-        let samplers: Vec<TileSampler> = crops
-            .iter()
-            .map(|c| TileSampler::new(*c, width, height, f))
-            .collect();
+        let samplers: Vec<TileSampler> = match pano {
+            Some(t) => {
+                let (crops, sx, sy) =
+                    plan_panorama_tiles(width, height, f.width, f.height, self.overlap_px, t);
+                crops
+                    .iter()
+                    .map(|c| {
+                        let p = Placement::scaled(*c, f.width, f.height, sx, sy);
+                        TileSampler::with_placement(p, width, height, f)
+                    })
+                    .collect()
+            }
+            None => plan_tiles(width, height, f.width, f.height, self.overlap_px, false)
+                .iter()
+                .map(|c| TileSampler::new(*c, width, height, f))
+                .collect(),
+        };
         let slots = match self.io.fixed_batch {
             Some(b) => b.max(1),
             None => samplers.len(),
@@ -176,6 +191,7 @@ impl Detector {
             width,
             height,
             wrap,
+            pano,
             samplers,
         });
     }
@@ -186,7 +202,7 @@ impl Detector {
         img: &RgbImage<'_>,
         out: &mut Vec<BoxDetection>,
     ) -> Result<Timing, RunError> {
-        self.run_tiles(img, false)?;
+        self.run_tiles(img, None)?;
         let t0 = Instant::now();
         out.clear();
         out.extend(self.candidates.iter().map(|c| BoxDetection {
@@ -203,7 +219,12 @@ impl Detector {
 impl Detector {
     /// Preprocess, infer and decode every tile into `self.candidates` (image pixels),
     /// then NMS them; on a panorama NMS is periodic in x and centres are wrapped into [0, W).
-    pub(crate) fn run_tiles(&mut self, img: &RgbImage<'_>, wrap: bool) -> Result<(), RunError> {
+    pub(crate) fn run_tiles(
+        &mut self,
+        img: &RgbImage<'_>,
+        pano: Option<PanoTiling>,
+    ) -> Result<(), RunError> {
+        let wrap = pano.is_some();
         if !img.is_consistent() || img.width == 0 || img.height == 0 {
             return Err(RunError::FrameSize {
                 width: img.width,
@@ -213,7 +234,7 @@ impl Detector {
                 exp_height: img.height,
             });
         }
-        self.prepare(img.width, img.height, wrap);
+        self.prepare(img.width, img.height, pano);
         self.timing = Timing::default();
         self.candidates.clear();
         let Some(plan) = self.plan.take() else {

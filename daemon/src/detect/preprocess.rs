@@ -66,6 +66,21 @@ impl Placement {
         }
     }
 
+    /// Fixed scales (model px per source px), content centred in the input.
+    pub fn scaled(crop: Crop, in_w: u32, in_h: u32, scale_x: f64, scale_y: f64) -> Self {
+        let (cw, ch) = (
+            (crop.w * scale_x).round().min(f64::from(in_w)),
+            (crop.h * scale_y).round().min(f64::from(in_h)),
+        );
+        Self {
+            crop,
+            scale_x: cw / crop.w,
+            scale_y: ch / crop.h,
+            pad_x: ((f64::from(in_w) - cw) / 2.0).floor(),
+            pad_y: ((f64::from(in_h) - ch) / 2.0).floor(),
+        }
+    }
+
     /// Model-input x → source x (may exceed the image width when wrapping).
     pub fn to_src_x(&self, mx: f64) -> f64 {
         self.crop.x0 + (mx - self.pad_x) / self.scale_x
@@ -183,7 +198,16 @@ pub const PAD_VALUE: f32 = 114.0;
 
 impl TileSampler {
     pub fn new(crop: Crop, src_w: u32, src_h: u32, fmt: &InputFormat) -> Self {
-        let placement = Placement::new(crop, fmt.width, fmt.height, fmt.resize);
+        Self::with_placement(
+            Placement::new(crop, fmt.width, fmt.height, fmt.resize),
+            src_w,
+            src_h,
+            fmt,
+        )
+    }
+
+    pub fn with_placement(placement: Placement, src_w: u32, src_h: u32, fmt: &InputFormat) -> Self {
+        let crop = placement.crop;
         let mut xs = Vec::with_capacity(fmt.width as usize);
         let mut ys = Vec::with_capacity(fmt.height as usize);
         let p = &placement;

@@ -5,6 +5,7 @@
 
 mod capture;
 mod perceive;
+pub use perceive::to_avoid;
 pub mod slot;
 mod stitching;
 mod vehicle;

@@ -29,7 +29,8 @@ impl std::fmt::Debug for PerceiveStage {
     }
 }
 
-fn to_avoid(d: &PanoDetection) -> avoid::Detection {
+/// A panorama detection as the avoidance stage takes it.
+pub fn to_avoid(d: &PanoDetection) -> avoid::Detection {
     avoid::Detection {
         class_id: d.class_id,
         score: d.score,

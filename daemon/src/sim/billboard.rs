@@ -39,17 +39,28 @@ pub struct Placement {
     pub half_width_m: f64,
     pub half_height_m: f64,
     pub range_m: f64,
+    /// Elevation of the centre seen from the origin.
+    pub elevation_deg: f64,
 }
 
 impl Placement {
     /// The billboard of `spec` at time `t_s`; its width follows the patch aspect.
     pub fn at(spec: &ObstacleSpec, patch: &Patch, t_s: f64) -> Self {
         let range_m = (spec.range_m + spec.velocity_mps * t_s).max(spec.min_range_m);
-        let axis = direction_from_az_el(spec.bearing_deg, spec.elevation_deg);
+        let half_height_m = spec.height_m / 2.0;
+        let elevation_deg = match spec.ground_m {
+            // The (tilted) bottom edge `g` below the origin: with z down,
+            // −r·sin(el) + h·cos(el) = g, i.e. el = atan2(h, r) − asin(g / √(r² + h²)).
+            Some(g) => {
+                let l = range_m.hypot(half_height_m);
+                (half_height_m.atan2(range_m) - (g / l).clamp(-1.0, 1.0).asin()).to_degrees()
+            }
+            None => spec.elevation_deg,
+        };
+        let axis = direction_from_az_el(spec.bearing_deg, elevation_deg);
         // Body "up" is −z; right = axis × up is +y when looking forward.
         let right = normalize(cross(axis, [0.0, 0.0, -1.0]));
         let up = cross(right, axis);
-        let half_height_m = spec.height_m / 2.0;
         let half_width_m = half_height_m * f64::from(patch.width) / f64::from(patch.height);
         Self {
             centre: [axis[0] * range_m, axis[1] * range_m, axis[2] * range_m],
@@ -59,6 +70,7 @@ impl Placement {
             half_width_m,
             half_height_m,
             range_m,
+            elevation_deg,
         }
     }
 
@@ -193,7 +205,7 @@ impl TruthObstacle {
         Self {
             class: spec.class.clone(),
             bearing_deg: spec.bearing_deg,
-            elevation_deg: spec.elevation_deg,
+            elevation_deg: pl.elevation_deg,
             range_m: pl.range_m,
             width_deg,
             height_deg,
@@ -202,6 +214,40 @@ impl TruthObstacle {
             } else {
                 0.0
             },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_billboard_on_the_ground_keeps_its_bottom_on_it_while_it_moves() {
+        let spec = ObstacleSpec {
+            class: "person".into(),
+            image: "p.jpg".into(),
+            crop: None,
+            bearing_deg: 30.0,
+            elevation_deg: 5.0,
+            ground_m: Some(1.0),
+            range_m: 12.0,
+            height_m: 1.75,
+            velocity_mps: -2.0,
+            min_range_m: 1.0,
+        };
+        let patch = Patch {
+            width: 50,
+            height: 100,
+            rgb: vec![0; 50 * 100 * 3],
+        };
+        for t in [0.0, 1.5, 3.0] {
+            let pl = Placement::at(&spec, &patch, t);
+            // Body z is down: the bottom edge lies 1 m below the origin.
+            let bottom_z = pl.centre[2] - pl.up[2] * pl.half_height_m;
+            assert!((bottom_z - 1.0).abs() < 1e-9, "t {t}: {bottom_z}");
+            assert!((pl.range_m - (12.0 - 2.0 * t)).abs() < 1e-9);
+            assert!(pl.elevation_deg < 0.0);
         }
     }
 }

@@ -7,6 +7,9 @@
 //! crop = [190, 100, 275, 375]      # optional [x1, y1, x2, y2] in the photo, pixels
 //! bearing-deg = 40.0               # of the billboard centre, body frame
 //! elevation-deg = -2.0             # of the billboard CENTRE (default 0)
+//! ground-m = 1.0                   # optional: body origin this high above flat
+//!                                  # ground; the billboard stands on it at every
+//!                                  # range (elevation-deg is then ignored)
 //! range-m = 8.0                    # body origin to the billboard centre at t = 0
 //! height-m = 1.75                  # real-world height; width follows the crop's aspect
 //! velocity-mps = -2.0              # optional radial speed, negative = approaching
@@ -27,6 +30,9 @@ pub struct ObstacleSpec {
     pub bearing_deg: f64,
     #[serde(default)]
     pub elevation_deg: f64,
+    /// Height of the body origin above flat ground the billboard stands on.
+    #[serde(default)]
+    pub ground_m: Option<f64>,
     pub range_m: f64,
     pub height_m: f64,
     #[serde(default)]
@@ -88,6 +94,11 @@ pub fn parse_obstacles(path: &Path, text: &str) -> Result<Vec<ObstacleSpec>, Obs
                 o.elevation_deg.to_string(),
                 "must lie in [-80, 80]",
             );
+        }
+        if let Some(g) = o.ground_m {
+            if !(g.is_finite() && g >= 0.0) {
+                bad("ground-m", g.to_string(), "must be finite and >= 0");
+            }
         }
         if !positive(o.range_m) {
             bad("range-m", o.range_m.to_string(), "must be > 0");

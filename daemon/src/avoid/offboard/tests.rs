@@ -9,6 +9,7 @@ const P: OffboardParams = OffboardParams {
     cruise_velocity_mps: Some([2.0, 0.0, 0.0]),
     frame: SetpointFrame::BodyNed,
     stop_distance_m: 0.95,
+    inflation_m: 0.65,
     slow_distance_m: 6.95,
     lookahead_s: 2.0,
     ttc_slow_s: 4.0,
@@ -85,7 +86,7 @@ fn boxed_in_or_blind_hovers() {
 }
 
 #[test]
-fn ttc_slows_down() {
+fn closing_track_slows_down_and_is_steered_round() {
     let track = Track {
         id: 1,
         class_id: 0,
@@ -104,7 +105,14 @@ fn ttc_slows_down() {
         .plan(&clear(), [&track], &VehicleState::default())
         .unwrap();
     assert_eq!(c.mode, SetpointMode::Avoid);
-    assert!(close(c.velocity_mps, [2.0 / 3.0, 0.0, 0.0]), "{c:?}");
+    // TTC 2 s between stop (1 s) and slow (4 s): a third of the speed.
+    let v = c.velocity_mps;
+    assert!((v[0].hypot(v[1]) - 2.0 / 3.0).abs() < 1e-4, "{c:?}");
+    // Blocked: half width 5° + atan(0.65 / 4 m) ≈ 14.2°, plus the bin and its
+    // neighbour that `free` looks at (7.5°): 21.7°, so the first free step is 25°.
+    let off = super::diff_deg(c.heading_deg, 0.0).abs();
+    assert!((off - 25.0).abs() < 1e-3, "{c:?}");
+    assert!((v[1].atan2(v[0]).to_degrees().abs() - off).abs() < 1e-3);
 }
 
 #[test]

@@ -16,6 +16,7 @@ fn ranged(class_id: u16, bearing_deg: f32, range_m: f32) -> RangedDetection {
         elevation_deg: 0.0,
         range_m,
         sigma_m: 0.1 * range_m,
+        noise_sigma_m: 0.1 * range_m,
         method: RangeMethod::ClassHeight,
     }
 }
