@@ -1,5 +1,10 @@
 //! `halo`: thin edge; everything lives in the library.
 
+// Frame arenas serve per-frame allocations of third-party code (see
+// halo_hal::alloc); everything else goes to the system allocator.
+#[global_allocator]
+static ALLOC: halo_hal::alloc::HaloAlloc = halo_hal::alloc::HaloAlloc;
+
 fn main() -> std::process::ExitCode {
     halo::cli::main()
 }

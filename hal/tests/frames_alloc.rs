@@ -2,7 +2,8 @@
 //! (a counting global allocator watches the whole test process).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use halo_hal::camera::mjpeg::decode_into;
+use halo_hal::alloc::{stats, HaloAlloc};
+use halo_hal::camera::mjpeg::{decode_into, Decoder};
 use halo_hal::camera::replay::ReplayOptions;
 use halo_hal::camera::{Camera, PixelFormat};
 use halo_hal::camera::{Pacing, ReplayCamera};
@@ -10,32 +11,9 @@ use halo_hal::clock::MockClock;
 use halo_hal::frames::{FrameBus, FramesConfig};
 use halo_hal::recording::synth::{pattern, write_pattern};
 use halo_hal::recording::{ReadMode, RecordingReader};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator, only counting calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: same contract as ours.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as ours.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: HaloAlloc = HaloAlloc;
 
 /// Removes the shared-memory files a bus with `prefix` left in /dev/shm
 /// (iceoryx2 keeps its global management segment after the last node).
@@ -53,15 +31,16 @@ impl Drop for ShmCleanup {
     }
 }
 
+/// Calls that reached the system allocator (the test runs alone in its binary).
 fn allocs() -> u64 {
-    ALLOCS.load(Ordering::Relaxed)
+    stats().system
 }
 
-/// Allocations per frame of each part of the replay → iceoryx2 path, in
-/// steady state. Known, and asserted so they cannot grow unnoticed:
-/// zune-jpeg allocates inside every decode, and iceoryx2 0.10 allocates one
-/// shared-state `Arc` per loaned sample. Reading the recording, sending and
-/// receiving allocate nothing.
+/// Heap allocations per frame of the replay → iceoryx2 path, in steady state:
+/// none. zune-jpeg allocates inside every decode and iceoryx2 0.10 one
+/// shared-state `Arc` per loaned sample; inside a frame arena's scope (as
+/// the capture stage runs them) those come from preallocated memory.
+/// Reading the recording, sending and receiving allocate nothing at all.
 #[test]
 fn replay_to_subscriber_allocations_per_frame() {
     let dir = tempfile::tempdir().unwrap();
@@ -105,6 +84,7 @@ fn replay_to_subscriber_allocations_per_frame() {
     };
     run(5); // warm up: buffers grow to a frame's size, connections settle
     let whole = run(frames - 10);
+    let fallbacks = stats().arena_fallbacks;
 
     // The parts on their own.
     let mut r = RecordingReader::open(&rec, ReadMode::Strict).unwrap();
@@ -131,7 +111,7 @@ fn replay_to_subscriber_allocations_per_frame() {
         (loan, send, recv) = (loan + b - a, send + c - b, recv + d - c);
     }
     assert_eq!((send, recv), (0, 0), "send or receive allocates");
-    assert_eq!(loan, 20, "iceoryx2's loan: one allocation each");
+    assert_eq!(loan, 0, "iceoryx2's loan reached the heap (its arena)");
 
     let mut jpeg = Vec::new();
     let mut px = Vec::new();
@@ -144,10 +124,24 @@ fn replay_to_subscriber_allocations_per_frame() {
     for _ in 0..10 {
         decode_into(&jpeg, PixelFormat::Rgb24, 320, 240, &mut out).unwrap();
     }
-    let decode = (allocs() - b) as f64 / 10.0;
-    eprintln!("allocations per frame: {whole} (jpeg decode {decode}, loan 1)");
-    assert!(
-        whole <= decode + 1.0,
-        "{whole} per frame; decode {decode} + loan 1"
+    let bare = (allocs() - b) as f64 / 10.0;
+    let mut dec = Decoder::new(320, 240);
+    let b = allocs();
+    for _ in 0..10 {
+        dec.decode_into(&jpeg, PixelFormat::Rgb24, 320, 240, &mut out)
+            .unwrap();
+    }
+    let scoped = allocs() - b;
+    let (used, cap) = dec.arena_use();
+    eprintln!(
+        "heap allocations per frame: {whole} (a bare jpeg decode makes {bare}; \
+         arena fallbacks {fallbacks}; a decode uses {used} of {cap} arena bytes)"
     );
+    assert!(
+        bare >= 1.0,
+        "the decoder no longer allocates: simplify this test"
+    );
+    assert_eq!(scoped, 0, "decode in an arena reached the heap");
+    assert_eq!(fallbacks, 0, "the arena overflowed");
+    assert_eq!(whole, 0.0, "{whole} heap allocations per frame");
 }

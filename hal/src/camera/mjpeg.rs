@@ -1,6 +1,7 @@
 //! JPEG → raw pixels straight into the caller's buffer (zune-jpeg, SIMD).
 
 use super::PixelFormat;
+use crate::alloc::FrameArena;
 use zune_jpeg::zune_core::bytestream::ZCursor;
 use zune_jpeg::zune_core::colorspace::ColorSpace;
 use zune_jpeg::zune_core::options::DecoderOptions;
@@ -22,6 +23,48 @@ pub enum DecodeError {
     Unsupported(PixelFormat),
     #[error("buffer of {got} bytes, frame needs {need}")]
     BufferTooSmall { got: usize, need: usize },
+}
+
+/// A decoder whose per-frame scratch (zune-jpeg allocates it inside every
+/// decode) comes from its own frame arena, so steady-state decoding makes no
+/// heap calls under [`crate::alloc::HaloAlloc`]. Without an arena (none could
+/// be reserved) it decodes from the heap, which is slower, not wrong.
+#[derive(Debug)]
+pub struct Decoder {
+    arena: Option<FrameArena>,
+}
+
+impl Decoder {
+    /// Sized for `width`×`height` frames: zune-jpeg's scratch measured about
+    /// a quarter of the RGB frame (hal/tests/frames_alloc.rs); a full frame
+    /// plus slack leaves room, and a shortfall only falls back to the heap.
+    pub fn new(width: u32, height: u32) -> Self {
+        let frame = width as usize * height as usize * 3;
+        Self {
+            arena: FrameArena::new(frame + (256 << 10)).ok(),
+        }
+    }
+
+    pub fn decode_into(
+        &mut self,
+        jpeg: &[u8],
+        format: PixelFormat,
+        width: u32,
+        height: u32,
+        out: &mut [u8],
+    ) -> Result<usize, DecodeError> {
+        match &mut self.arena {
+            Some(a) => a.scope(|| decode_into(jpeg, format, width, height, out)),
+            None => decode_into(jpeg, format, width, height, out),
+        }
+    }
+
+    /// Bytes of the arena the last decodes used, and its size (0, 0 without one).
+    pub fn arena_use(&self) -> (usize, usize) {
+        self.arena
+            .as_ref()
+            .map_or((0, 0), |a| (a.used(), a.capacity()))
+    }
 }
 
 /// Decodes `jpeg` as `width`×`height` RGB24 (or GREY) into `out`, packed rows.

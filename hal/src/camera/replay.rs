@@ -69,6 +69,7 @@ pub struct ReplayCamera {
     last_seq: Option<u32>,
     stats: CameraStats,
     ended: bool,
+    decoder: mjpeg::Decoder,
 }
 
 fn meta_u32(c: &crate::recording::reader::ChannelInfo, k: &str) -> Option<u32> {
@@ -164,6 +165,7 @@ impl ReplayCamera {
             last_seq: None,
             stats: CameraStats::default(),
             ended: false,
+            decoder: mjpeg::Decoder::new(size.0, size.1),
         })
     }
 
@@ -259,10 +261,12 @@ impl Camera for ReplayCamera {
         };
         let (seq, log_time) = (msg.sequence, msg.log_time);
         let f = self.format;
+        let decoder = &mut self.decoder;
         let decoded = decode_compressed_image(msg.data)
             .ok_or_else(|| "not a foxglove.CompressedImage".to_string())
             .and_then(|img| {
-                mjpeg::decode_into(img.data, f.pixel_format, f.width, f.height, buf)
+                decoder
+                    .decode_into(img.data, f.pixel_format, f.width, f.height, buf)
                     .map_err(|e| e.to_string())
             });
         if let Err(reason) = decoded {

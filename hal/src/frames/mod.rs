@@ -13,6 +13,7 @@ pub mod header;
 pub use assembler::{AssemblerStats, FrameSetAssembler, Member, Set, MAX_CAMERAS};
 pub use header::FrameHeader;
 
+use crate::alloc::FrameArena;
 use crate::camera::{Camera, CameraError};
 use iceoryx2::prelude::*;
 use std::path::PathBuf;
@@ -181,6 +182,7 @@ impl FrameBus {
             camera,
             max_len: max_frame_len,
             sent: 0,
+            arena: FrameArena::new(64 << 10).ok(),
         })
     }
 
@@ -231,6 +233,8 @@ pub struct FramePublisher {
     camera: u32,
     max_len: usize,
     sent: u64,
+    /// iceoryx2 0.10 allocates a small shared state per loan: served from here.
+    arena: Option<FrameArena>,
 }
 
 impl FramePublisher {
@@ -243,10 +247,12 @@ impl FramePublisher {
                 max: self.max_len,
             });
         }
-        let sample = self
-            .publisher
-            .loan_slice(len)
-            .map_err(|e| ipc("loan")(&e))?;
+        let publisher = &self.publisher;
+        let sample = match &mut self.arena {
+            Some(a) => a.scope(|| publisher.loan_slice(len)),
+            None => publisher.loan_slice(len),
+        }
+        .map_err(|e| ipc("loan")(&e))?;
         Ok(FrameLoan { sample })
     }
 

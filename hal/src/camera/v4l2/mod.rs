@@ -87,6 +87,7 @@ pub struct V4l2Camera {
     offset_ns: i64,
     last_seq: Option<u32>,
     stats: CameraStats,
+    decoder: mjpeg::Decoder,
 }
 
 impl std::fmt::Debug for V4l2Camera {
@@ -234,6 +235,7 @@ impl V4l2Camera {
             offset_ns,
             last_seq: None,
             stats: CameraStats::default(),
+            decoder: mjpeg::Decoder::new(choice.width, choice.height),
         })
     }
 
@@ -325,12 +327,12 @@ impl Camera for V4l2Camera {
         let used = (meta.bytesused as usize).min(data.len());
         let bytes = &data[..used];
         if self.choice.format == PixelFormat::Mjpeg {
-            mjpeg::decode_into(bytes, f.pixel_format, f.width, f.height, buf).map_err(|e| {
-                CameraError::BadFrame {
+            self.decoder
+                .decode_into(bytes, f.pixel_format, f.width, f.height, buf)
+                .map_err(|e| CameraError::BadFrame {
                     camera: self.name.clone(),
                     reason: e.to_string(),
-                }
-            })?;
+                })?;
         } else {
             if used < need {
                 return Err(CameraError::BadFrame {
