@@ -16,12 +16,17 @@ pub enum LinkAddress {
     UdpOut(SocketAddr),
     /// `tcpout:host:port` — connect to a TCP server (SITL, a router).
     TcpOut { host: String, port: u16 },
+    /// `file:PATH` — append raw MAVLink 2 frames to a file (captures for
+    /// tests and deterministic replay; nothing is ever read back).
+    File(PathBuf),
 }
 
 /// Why an address string was rejected.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum AddressError {
-    #[error("expected serial:PATH:BAUD, udpin:IP:PORT, udpout:IP:PORT or tcpout:HOST:PORT")]
+    #[error(
+        "expected serial:PATH:BAUD, udpin:IP:PORT, udpout:IP:PORT, tcpout:HOST:PORT or file:PATH"
+    )]
     UnknownScheme,
     #[error("serial address needs PATH:BAUD with an absolute device path")]
     BadSerial,
@@ -31,6 +36,8 @@ pub enum AddressError {
     BadSocket,
     #[error("expected HOST:PORT with a port in 1..=65535")]
     BadHostPort,
+    #[error("file address needs a path")]
+    BadFile,
 }
 
 impl FromStr for LinkAddress {
@@ -76,6 +83,8 @@ impl FromStr for LinkAddress {
                     port,
                 })
             }
+            "file" if !rest.is_empty() => Ok(Self::File(PathBuf::from(rest))),
+            "file" => Err(AddressError::BadFile),
             _ => Err(AddressError::UnknownScheme),
         }
     }
@@ -91,6 +100,7 @@ impl fmt::Display for LinkAddress {
                 write!(f, "tcpout:[{host}]:{port}")
             }
             Self::TcpOut { host, port } => write!(f, "tcpout:{host}:{port}"),
+            Self::File(p) => write!(f, "file:{}", p.display()),
         }
     }
 }
@@ -107,6 +117,8 @@ mod tests {
             "udpout:127.0.0.1:14580",
             "tcpout:localhost:5760",
             "udpout:[::1]:14550",
+            "file:/tmp/halo.mavlink",
+            "file:capture.bin",
         ] {
             let a: LinkAddress = s.parse().unwrap();
             assert_eq!(a.to_string(), s);
@@ -133,6 +145,7 @@ mod tests {
             ("udpout:127.0.0.1:70000", AddressError::BadSocket),
             ("tcpout::5760", AddressError::BadHostPort),
             ("tcpout:host:0", AddressError::BadHostPort),
+            ("file:", AddressError::BadFile),
         ];
         for (s, want) in bad {
             assert_eq!(s.parse::<LinkAddress>(), Err(want), "{s}");

@@ -196,10 +196,17 @@ fn link(c: &mut Ctx, r: RawLink) -> Link {
             c.err("link.address", "required");
             LinkAddress::UdpOut(std::net::SocketAddr::from(([127, 0, 0, 1], 14540)))
         }
-        Some(s) => s.parse().unwrap_or_else(|e: AddressError| {
-            c.err("link.address", e.to_string());
-            LinkAddress::UdpOut(std::net::SocketAddr::from(([127, 0, 0, 1], 14540)))
-        }),
+        Some(s) => match s.parse() {
+            // Like every path in an airframe file: relative to that file.
+            Ok(LinkAddress::File(p)) => {
+                LinkAddress::File(c.path("link.address", &p.to_string_lossy()))
+            }
+            Ok(a) => a,
+            Err(e) => {
+                c.err("link.address", e.to_string());
+                LinkAddress::UdpOut(std::net::SocketAddr::from(([127, 0, 0, 1], 14540)))
+            }
+        },
     };
     let system_id = r.system_id.map(|v| c.uint::<u8>("link.system-id", Some(v)));
     let link_id = c.uint::<u8>("link.signing-link-id", r.signing_link_id);

@@ -1,5 +1,7 @@
 //! `halo replay REC --airframe FILE [--link ADDR] [--speed F] [--out-json FILE]`:
-//! the full pipeline on a recording, ending when the recording does.
+//! the full pipeline on a recording, ending when the recording does. A speed
+//! factor paces the cameras through iceoryx2 as `halo run --replay` does;
+//! `max` runs every frame set in lockstep on recording time (deterministic).
 
 use crate::exit;
 use crate::notify::Notifier;
@@ -21,7 +23,8 @@ pub struct ReplayArgs {
     /// Send MAVLink here (default: no link).
     #[arg(long)]
     pub link: Option<String>,
-    /// Playback speed factor (1.0 = real time).
+    /// Playback speed factor (1.0 = real time), or `max`: every frame set in
+    /// lockstep, deterministic (MAVLink only to `file:` or `udpout:`).
     #[arg(long, default_value = "1.0")]
     pub speed: String,
     /// One JSON line per processed frame set (CONTRACT).
@@ -31,14 +34,9 @@ pub struct ReplayArgs {
 
 pub fn main(args: ReplayArgs) -> u8 {
     let speed = match args.speed.as_str() {
-        "max" => {
-            eprintln!(
-                "halo replay: --speed max (deterministic lockstep) is not in this build; use a factor such as 4.0"
-            );
-            return exit::USAGE;
-        }
+        "max" => None,
         s => match s.parse::<f64>() {
-            Ok(f) if f.is_finite() && f > 0.0 => f,
+            Ok(f) if f.is_finite() && f > 0.0 => Some(f),
             _ => {
                 eprintln!("halo replay: --speed must be a positive number, got {s:?}");
                 return exit::USAGE;
@@ -74,6 +72,9 @@ pub fn main(args: ReplayArgs) -> u8 {
                 return exit::USAGE;
             }
         },
+    };
+    let Some(speed) = speed else {
+        return lockstep(&cfg, &args, json.as_ref());
     };
     let counters = Arc::new(Counters::default());
     let cameras = cfg.cameras.len() as u64;
@@ -133,4 +134,28 @@ pub fn main(args: ReplayArgs) -> u8 {
             }
         }
     })
+}
+
+fn lockstep(cfg: &halo_config::Airframe, args: &ReplayArgs, json: Option<&JsonSink>) -> u8 {
+    use crate::pipeline::LockstepError as E;
+    use halo_hal::link::LockstepError as L;
+    match crate::pipeline::lockstep(cfg, &args.recording, json, args.link.is_some()) {
+        Ok(r) => {
+            eprintln!(
+                "replayed in lockstep: {} frame sets, {} MAVLink frames",
+                r.frame_sets, r.mavlink_frames
+            );
+            exit::OK
+        }
+        Err(e) => {
+            eprintln!("halo replay: {e}");
+            match e {
+                E::Setup(_) | E::Link(L::Config(_)) => exit::CONFIG,
+                E::Recording(r) if !r.is_damage() => exit::USAGE,
+                E::Recording(_) | E::BadFrame { .. } => exit::DATA,
+                E::Link(L::Unsupported(_) | L::Open { .. }) => exit::USAGE,
+                E::Stitch(_) | E::Detect(_) | E::Link(_) => exit::SOFTWARE,
+            }
+        }
+    }
 }

@@ -4,6 +4,7 @@
 //! detector and avoidance and feeds the link.
 
 mod capture;
+mod lockstep;
 mod perceive;
 pub mod slot;
 mod stitching;
@@ -20,6 +21,7 @@ use halo_hal::clock::Clock;
 use halo_hal::frames::FramesConfig;
 use halo_hal::link::{Link, LinkHandle, SystemStatus};
 use halo_hal::recording::ReadMode;
+pub use lockstep::{lockstep, LockstepError, LockstepReport};
 use slot::PanoSlot;
 use std::io::Write;
 use std::path::PathBuf;
@@ -272,9 +274,7 @@ impl Pipeline for Daemon {
                     self.opts.json.clone(),
                 );
                 move |detector: Detector, avoider: crate::avoid::Avoider| perceive::PerceiveStage {
-                    cfg: Arc::clone(&cfg),
-                    detector,
-                    avoider,
+                    perception: perceive::Perception::new(Arc::clone(&cfg), detector, avoider),
                     slot: Arc::clone(&slot),
                     link: link.clone(),
                     counters: Arc::clone(&counters),
@@ -352,19 +352,26 @@ impl Pipeline for Daemon {
                 reason: "frame sets stale".into(),
             });
         }
-        let ok = self.counters.cameras_ok.load(Ordering::Relaxed);
-        let lost: Vec<&str> = self
-            .cameras
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| ok & (1 << i) == 0)
-            .map(|(_, n)| n.as_str())
-            .collect();
-        (!lost.is_empty()).then(|| Health {
-            status: Status::Critical,
-            reason: format!("camera lost: {}", lost.join(", ")),
-        })
+        cameras_health(
+            &self.cameras,
+            self.counters.cameras_ok.load(Ordering::Relaxed),
+        )
     }
+}
+
+/// Critical when a camera gave no usable frame to the newest frame set
+/// (bit i of `ok`: camera i did).
+fn cameras_health(cameras: &[String], ok: u64) -> Option<Health> {
+    let lost: Vec<&str> = cameras
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| ok & (1 << i) == 0)
+        .map(|(_, n)| n.as_str())
+        .collect();
+    (!lost.is_empty()).then(|| Health {
+        status: Status::Critical,
+        reason: format!("camera lost: {}", lost.join(", ")),
+    })
 }
 
 const CAPTURE_NAMES: [&str; 8] = [

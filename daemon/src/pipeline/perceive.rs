@@ -1,31 +1,35 @@
 //! Perception stage: detector on the newest panorama, then avoidance, then
-//! the link (sector map, setpoints) and the replay JSON line.
+//! the link (sector map, setpoints) and the replay JSON line. The per-panorama
+//! work is [`Perception`], which lockstep replay drives directly.
 
-use super::slot::PanoSlot;
+use super::slot::{PanoFrame, PanoSlot};
 use super::{vehicle, Counters, JsonSink};
 use crate::avoid::{self, Avoider, DetectionReport, FrameSetInput, ReplayLine};
 use crate::detect::{self, Detector, Mask, PanoDetection, PanoramaGeometry, RgbImage};
+use crate::health::Status;
 use crate::supervisor::{Stage, StageContext, StageError, StageErrorKind};
 use halo_config::Airframe;
-use halo_hal::link::{LinkHandle, ObstacleMap, VelocitySetpoint};
+use halo_hal::link::{LinkHandle, ObstacleMap, VehicleSnapshot, VelocitySetpoint};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-pub struct PerceiveStage {
-    pub cfg: Arc<Airframe>,
-    pub detector: Detector,
-    pub avoider: Avoider,
-    pub slot: Arc<PanoSlot>,
-    pub link: Option<Arc<LinkHandle>>,
-    pub counters: Arc<Counters>,
-    pub json: Option<JsonSink>,
-    pub status: Arc<Mutex<crate::health::Status>>,
+/// Detector and avoidance with their preallocated scratch.
+pub struct Perception {
+    cfg: Arc<Airframe>,
+    detector: Detector,
+    avoider: Avoider,
+    geometry: PanoramaGeometry,
+    min_cm: u16,
+    max_cm: u16,
+    found: heapless::Vec<PanoDetection, { detect::MAX_DETECTIONS }>,
+    dets: heapless::Vec<avoid::Detection, { avoid::MAX_DETECTIONS }>,
+    state: avoid::VehicleState,
 }
 
-impl std::fmt::Debug for PerceiveStage {
+impl std::fmt::Debug for Perception {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PerceiveStage").finish_non_exhaustive()
+        f.debug_struct("Perception").finish_non_exhaustive()
     }
 }
 
@@ -41,17 +45,118 @@ fn to_avoid(d: &PanoDetection) -> avoid::Detection {
     }
 }
 
-impl Stage for PerceiveStage {
-    fn run(&mut self, ctx: &StageContext) -> Result<(), StageError> {
-        let cfg = Arc::clone(&self.cfg);
+impl Perception {
+    pub fn new(cfg: Arc<Airframe>, detector: Detector, avoider: Avoider) -> Self {
         let geometry = PanoramaGeometry::from_config(&cfg.panorama);
-        let (w, h) = (cfg.panorama.width, cfg.panorama.height);
         let min_cm = (cfg.avoidance.min_distance_m * 100.0).round() as u16;
         let max_cm = (cfg.avoidance.max_distance_m * 100.0).round() as u16;
-        let mut found: heapless::Vec<PanoDetection, { detect::MAX_DETECTIONS }> =
-            heapless::Vec::new();
-        let mut dets: heapless::Vec<avoid::Detection, { avoid::MAX_DETECTIONS }> =
-            heapless::Vec::new();
+        Self {
+            cfg,
+            detector,
+            avoider,
+            geometry,
+            min_cm,
+            max_cm,
+            found: heapless::Vec::new(),
+            dets: heapless::Vec::new(),
+            state: avoid::VehicleState::default(),
+        }
+    }
+
+    /// Detect and range one panorama at clock time `now_ns`; writes its JSON
+    /// line (with `status`) when asked. Returns the sector map for the link
+    /// and the detector's latency.
+    pub fn process(
+        &mut self,
+        pano: &PanoFrame,
+        now_ns: u64,
+        vehicle: Option<&VehicleSnapshot>,
+        status: Status,
+        json: Option<&JsonSink>,
+    ) -> Result<(ObstacleMap, Duration), detect::RunError> {
+        let (w, h) = (self.cfg.panorama.width, self.cfg.panorama.height);
+        let rgb = RgbImage {
+            width: w,
+            height: h,
+            data: &pano.rgb,
+        };
+        let mask = Mask {
+            width: w,
+            height: h,
+            data: &pano.mask,
+        };
+        let timing = self.detector.detect_panorama(
+            &rgb,
+            Some(&mask),
+            &self.geometry,
+            &self.cfg.detector.obstacle_classes,
+            &mut self.found,
+        )?;
+        self.dets.clear();
+        for d in &self.found {
+            let _ = self.dets.push(to_avoid(d));
+        }
+        self.state =
+            vehicle.map_or_else(avoid::VehicleState::default, |s| vehicle::state(s, now_ns));
+        let out = self.avoider.process(&FrameSetInput {
+            frame: pano.seq,
+            t_s: ns_to_s(pano.stamp_ns),
+            now_s: ns_to_s(now_ns),
+            detections: &self.dets,
+            cameras_ok: &pano.cameras_ok,
+            vehicle: self.state,
+        });
+        let map = ObstacleMap {
+            distances_cm: out.sectors.0,
+            min_cm: self.min_cm,
+            max_cm: self.max_cm,
+            stamp_ns: pano.stamp_ns,
+        };
+        if let Some(json) = json {
+            let classes = &self.cfg.detector.classes;
+            let reports: heapless::Vec<DetectionReport<'_>, { avoid::MAX_DETECTIONS }> = out
+                .ranged
+                .iter()
+                .map(|r| DetectionReport::new(r, classes))
+                .collect();
+            let line = ReplayLine::new(
+                pano.seq.saturating_sub(1),
+                ns_to_s(pano.stamp_ns),
+                &reports,
+                &out.sectors,
+                status,
+                &pano.cameras_ok,
+            );
+            json.write(&line);
+        }
+        Ok((map, timing.pre + timing.infer + timing.post))
+    }
+
+    /// The avoidance setpoint for the state of the last `process`, if any.
+    pub fn plan(&mut self, now_ns: u64) -> Option<VelocitySetpoint> {
+        let cmd = self.avoider.plan(ns_to_s(now_ns), &self.state)?.ok()?;
+        Some(VelocitySetpoint {
+            vx: cmd.velocity_mps[0],
+            vy: cmd.velocity_mps[1],
+            vz: cmd.velocity_mps[2],
+            yaw_rate: cmd.yaw_rate_dps.to_radians(),
+            stamp_ns: now_ns,
+        })
+    }
+}
+
+#[derive(Debug)]
+pub struct PerceiveStage {
+    pub perception: Perception,
+    pub slot: Arc<PanoSlot>,
+    pub link: Option<Arc<LinkHandle>>,
+    pub counters: Arc<Counters>,
+    pub json: Option<JsonSink>,
+    pub status: Arc<Mutex<Status>>,
+}
+
+impl Stage for PerceiveStage {
+    fn run(&mut self, ctx: &StageContext) -> Result<(), StageError> {
         let clock = Arc::clone(ctx.clock());
         ctx.set_ready();
         while !ctx.should_stop() {
@@ -59,78 +164,29 @@ impl Stage for PerceiveStage {
             let Some(pano) = self.slot.wait(Duration::from_millis(100)) else {
                 continue;
             };
-            let rgb = RgbImage {
-                width: w,
-                height: h,
-                data: &pano.rgb,
-            };
-            let mask = Mask {
-                width: w,
-                height: h,
-                data: &pano.mask,
-            };
-            let timing = self.detector.detect_panorama(
-                &rgb,
-                Some(&mask),
-                &geometry,
-                &cfg.detector.obstacle_classes,
-                &mut found,
+            let now_ns = clock.now_ns();
+            let snapshot = self.link.as_ref().map(|l| l.vehicle());
+            let status = *self.status.lock().unwrap_or_else(|p| p.into_inner());
+            let done = self.perception.process(
+                &pano,
+                now_ns,
+                snapshot.as_ref(),
+                status,
+                self.json.as_ref(),
             );
-            let timing = match timing {
-                Ok(t) => t,
+            let (map, latency) = match done {
+                Ok(r) => r,
                 Err(e) => {
                     self.slot.give_back(pano);
                     return Err(StageError::new(StageErrorKind::Device, e.to_string()));
                 }
             };
-            dets.clear();
-            for d in &found {
-                let _ = dets.push(to_avoid(d));
-            }
-            let now_ns = clock.now_ns();
-            let snapshot = self.link.as_ref().map(|l| l.vehicle());
-            let state = snapshot
-                .as_ref()
-                .map_or_else(avoid::VehicleState::default, |s| vehicle::state(s, now_ns));
-            let out = self.avoider.process(&FrameSetInput {
-                frame: pano.seq,
-                t_s: ns_to_s(pano.stamp_ns),
-                now_s: ns_to_s(now_ns),
-                detections: &dets,
-                cameras_ok: &pano.cameras_ok,
-                vehicle: state,
-            });
-            let map = ObstacleMap {
-                distances_cm: out.sectors.0,
-                min_cm,
-                max_cm,
-                stamp_ns: pano.stamp_ns,
-            };
             if let Some(link) = &self.link {
                 link.publish_obstacles(&map);
             }
-            if let Some(json) = &self.json {
-                let status = *self.status.lock().unwrap_or_else(|p| p.into_inner());
-                let classes = &cfg.detector.classes;
-                let reports: heapless::Vec<DetectionReport<'_>, { avoid::MAX_DETECTIONS }> = out
-                    .ranged
-                    .iter()
-                    .map(|r| DetectionReport::new(r, classes))
-                    .collect();
-                let line = ReplayLine::new(
-                    pano.seq.saturating_sub(1),
-                    ns_to_s(pano.stamp_ns),
-                    &reports,
-                    &out.sectors,
-                    status,
-                    &pano.cameras_ok,
-                );
-                json.write(&line);
-            }
             self.counters.processed.fetch_add(1, Ordering::Relaxed);
-            let lat = timing.pre + timing.infer + timing.post;
             self.counters.detect_us.store(
-                u64::try_from(lat.as_micros()).unwrap_or(u64::MAX),
+                u64::try_from(latency.as_micros()).unwrap_or(u64::MAX),
                 Ordering::Relaxed,
             );
             self.counters
@@ -138,14 +194,7 @@ impl Stage for PerceiveStage {
                 .store(pano.stamp_ns, Ordering::Relaxed);
             self.slot.give_back(pano);
             if let (Some(link), Some(_)) = (&self.link, snapshot) {
-                if let Some(Ok(cmd)) = self.avoider.plan(ns_to_s(now_ns), &state) {
-                    let sp = VelocitySetpoint {
-                        vx: cmd.velocity_mps[0],
-                        vy: cmd.velocity_mps[1],
-                        vz: cmd.velocity_mps[2],
-                        yaw_rate: cmd.yaw_rate_dps.to_radians(),
-                        stamp_ns: now_ns,
-                    };
+                if let Some(sp) = self.perception.plan(now_ns) {
                     if link.publish_setpoint(&sp).is_err() {
                         self.counters
                             .setpoints_rejected

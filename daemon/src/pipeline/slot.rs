@@ -16,7 +16,7 @@ pub struct PanoFrame {
 }
 
 impl PanoFrame {
-    fn new(width: u32, height: u32) -> Self {
+    pub(super) fn new(width: u32, height: u32) -> Self {
         let px = width as usize * height as usize;
         Self {
             seq: 0,

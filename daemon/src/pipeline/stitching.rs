@@ -1,9 +1,9 @@
 //! Stitch stage: subscribe to every camera, assemble frame sets, stitch them
 //! into the panorama slot.
 
-use super::slot::PanoSlot;
+use super::slot::{PanoFrame, PanoSlot};
 use super::Counters;
-use crate::stitch::{InputFormat, InputImage, Stitcher};
+use crate::stitch::{InputFormat, InputImage, StitchError, Stitcher};
 use crate::supervisor::{Stage, StageContext, StageError, StageErrorKind};
 use halo_config::Airframe;
 use halo_hal::frames::{Frame, FrameBus, FrameSetAssembler, FramesConfig, MAX_CAMERAS};
@@ -72,7 +72,6 @@ impl Stage for StitchStage {
             };
             let mut inputs: heapless::Vec<Option<InputImage<'_>>, MAX_CAMERAS> =
                 heapless::Vec::new();
-            out.cameras_ok.clear();
             let mut stamp = 0u64;
             for m in set.iter() {
                 let img = m.as_ref().and_then(|m| {
@@ -87,20 +86,12 @@ impl Stage for StitchStage {
                         data: m.item.pixels(),
                     })
                 });
-                let _ = out.cameras_ok.push(img.is_some());
                 let _ = inputs.push(img);
             }
-            match stitcher.stitch(&inputs, &mut out.rgb, &mut out.mask) {
-                Ok(stats) => {
-                    let mut mask = 0u64;
-                    for (i, ok) in out.cameras_ok.iter_mut().enumerate() {
-                        *ok &= stats.rejected_inputs & (1 << i) == 0;
-                        mask |= u64::from(*ok) << i;
-                    }
+            seq += 1;
+            match stitch_into(&mut stitcher, &inputs, &mut out, seq, stamp) {
+                Ok(mask) => {
                     self.counters.cameras_ok.store(mask, Ordering::Relaxed);
-                    seq += 1;
-                    out.seq = seq;
-                    out.stamp_ns = stamp;
                     self.counters.frame_sets.fetch_add(1, Ordering::Relaxed);
                     self.counters.last_set_ns.store(stamp, Ordering::Relaxed);
                     self.slot.publish(out);
@@ -113,4 +104,29 @@ impl Stage for StitchStage {
         }
         Ok(())
     }
+}
+
+/// Stitch one frame set (`None`: camera missing) into `out` as frame set
+/// `seq` captured at `stamp_ns`; returns the mask of cameras that delivered a
+/// usable frame (bit i: camera i).
+pub(super) fn stitch_into(
+    stitcher: &mut Stitcher,
+    inputs: &[Option<InputImage<'_>>],
+    out: &mut PanoFrame,
+    seq: u64,
+    stamp_ns: u64,
+) -> Result<u64, StitchError> {
+    out.cameras_ok.clear();
+    for i in inputs {
+        let _ = out.cameras_ok.push(i.is_some());
+    }
+    let stats = stitcher.stitch(inputs, &mut out.rgb, &mut out.mask)?;
+    let mut mask = 0u64;
+    for (i, ok) in out.cameras_ok.iter_mut().enumerate() {
+        *ok &= stats.rejected_inputs & (1 << i) == 0;
+        mask |= u64::from(*ok) << i;
+    }
+    out.seq = seq;
+    out.stamp_ns = stamp_ns;
+    Ok(mask)
 }

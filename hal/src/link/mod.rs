@@ -9,6 +9,7 @@ pub mod error;
 pub mod frame;
 pub mod gate;
 pub mod intake;
+pub mod lockstep;
 pub mod metrics;
 pub mod mode;
 mod notice;
@@ -23,6 +24,7 @@ pub mod vehicle;
 
 pub use error::{ErrorKind, LinkError, TransportError};
 pub use gate::{Envelope, Reject};
+pub use lockstep::{LockstepError, LockstepLink};
 pub use metrics::LinkMetrics;
 pub use mode::Autopilot;
 pub use types::{ObstacleMap, SystemStatus, VelocitySetpoint, OBSTACLE_BINS, UNKNOWN_CM};

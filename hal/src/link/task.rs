@@ -42,7 +42,7 @@ pub(crate) struct TaskConfig {
     backoff_max: Duration,
 }
 
-fn period(hz: f64, what: &'static str) -> Result<Duration, LinkError> {
+pub(crate) fn period(hz: f64, what: &'static str) -> Result<Duration, LinkError> {
     if hz.is_finite() && hz > 0.0 && hz <= 1000.0 {
         Ok(Duration::from_secs_f64(1.0 / hz))
     } else {

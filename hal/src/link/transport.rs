@@ -1,4 +1,5 @@
-//! The byte pipes under the link: UDP (in/out), TCP client, serial.
+//! The byte pipes under the link: UDP (in/out), TCP client, serial, and a
+//! write-only capture file.
 //! Reads are cancel-safe so the link task can `select!` on them.
 
 use super::error::{LinkError, TransportError};
@@ -24,6 +25,8 @@ pub(crate) enum Transport {
     },
     Tcp(TcpStream),
     Serial(SerialStream),
+    /// `file:PATH`: frames appended, nothing ever received.
+    File(tokio::fs::File),
 }
 
 impl Transport {
@@ -77,6 +80,18 @@ impl Transport {
                     })?;
                 Ok(Self::Serial(port))
             }
+            LinkAddress::File(path) => {
+                let f = tokio::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(path)
+                    .await
+                    .map_err(|source| TransportError::Open {
+                        what: "file",
+                        source,
+                    })?;
+                Ok(Self::File(f))
+            }
             LinkAddress::UdpIn(_) | LinkAddress::UdpOut(_) => Err(TransportError::Open {
                 what: "udp",
                 source: std::io::ErrorKind::InvalidInput.into(),
@@ -89,6 +104,7 @@ impl Transport {
             Self::Udp { .. } => "udp",
             Self::Tcp(_) => "tcp",
             Self::Serial(_) => "serial",
+            Self::File(_) => "file",
         }
     }
 
@@ -112,6 +128,8 @@ impl Transport {
                 0 => Err(TransportError::Closed { what }),
                 n => Ok((n, None)),
             },
+            // A capture has no peer: wait for ever (the task's select! goes on).
+            Self::File(_) => std::future::pending().await,
         }
     }
 
@@ -143,6 +161,13 @@ impl Transport {
                     .await
                     .map_err(|_| timed_out())?
                     .map_err(io)?;
+                Ok(true)
+            }
+            Self::File(f) => {
+                // Whole frames only: a reader of the capture never sees half of one
+                // (tokio's file buffers the write; flush hands it to the kernel).
+                f.write_all(bytes).await.map_err(io)?;
+                f.flush().await.map_err(io)?;
                 Ok(true)
             }
         }
