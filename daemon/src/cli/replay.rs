@@ -112,6 +112,7 @@ pub fn main(args: ReplayArgs) -> u8 {
                 json,
                 no_link: args.link.is_none(),
                 counters: Some(Arc::clone(&counters)),
+                record: None,
             })),
             reload: None,
         };

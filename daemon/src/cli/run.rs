@@ -21,7 +21,8 @@ pub struct RunArgs {
     /// Override `link.address` (e.g. `udpout:127.0.0.1:14540`).
     #[arg(long)]
     pub link: Option<String>,
-    /// Write an MCAP recording while running.
+    /// Write an MCAP recording while running (camera frames, vehicle state,
+    /// detections, sectors, health; rotated at `recording.max-file-mb`).
     #[arg(long)]
     pub record: Option<PathBuf>,
 }
@@ -45,6 +46,16 @@ pub(super) fn load(airframe: &Path, link: Option<&str>) -> Result<Airframe, Conf
     Ok(cfg)
 }
 
+/// `recording.enabled` without `--record`: a new file per run in `recording.dir`.
+fn default_record_path(cfg: &Airframe) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    // A missing directory then fails the recorder's create, with its name.
+    let _ = std::fs::create_dir_all(&cfg.recording.dir);
+    cfg.recording.dir.join(format!("halo-{secs}.mcap"))
+}
+
 pub fn main(args: RunArgs) -> u8 {
     let cfg = match load(&args.airframe, args.link.as_deref()) {
         Ok(c) => c,
@@ -55,10 +66,21 @@ pub fn main(args: RunArgs) -> u8 {
             return exit::CONFIG;
         }
     };
-    if args.record.is_some() {
-        eprintln!("halo run: --record is not wired into the running pipeline in this build");
-        return exit::USAGE;
-    }
+    // Created before anything runs, so an unwritable path fails at once.
+    let path = args
+        .record
+        .clone()
+        .or_else(|| cfg.recording.enabled.then(|| default_record_path(&cfg)));
+    let record = match &path {
+        None => None,
+        Some(p) => match crate::pipeline::RecordTap::start(&cfg, p, None) {
+            Ok(t) => Some(Arc::new(t)),
+            Err(e) => {
+                eprintln!("halo run: --record {}: {e}", p.display());
+                return super::tool_io::CANT_CREATE;
+            }
+        },
+    };
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("halo-io")
@@ -71,10 +93,30 @@ pub fn main(args: RunArgs) -> u8 {
             return exit::SOFTWARE;
         }
     };
-    runtime.block_on(serve(cfg, args))
+    let code = runtime.block_on(serve(cfg, args, record.clone()));
+    if let Some(r) = record.and_then(|r| r.close()) {
+        match r {
+            Ok((files, stats)) => tracing::info!(
+                files = files.len(),
+                written = stats.written,
+                dropped = stats.dropped,
+                failed = stats.failed,
+                "recording closed"
+            ),
+            Err(e) => {
+                tracing::error!(error = %e, "recording not closed cleanly");
+                return exit::SOFTWARE.max(code);
+            }
+        }
+    }
+    code
 }
 
-async fn serve(cfg: Airframe, args: RunArgs) -> u8 {
+async fn serve(
+    cfg: Airframe,
+    args: RunArgs,
+    record: Option<Arc<crate::pipeline::RecordTap>>,
+) -> u8 {
     use tokio::signal::unix::{signal, SignalKind};
     let notifier = match Notifier::from_env() {
         Ok(n) => n,
@@ -121,6 +163,7 @@ async fn serve(cfg: Airframe, args: RunArgs) -> u8 {
         watchdog: notify::watchdog_from_env(),
         pipeline: Box::new(crate::pipeline::Daemon::new(crate::pipeline::Options {
             replay: args.replay.clone(),
+            record,
             ..crate::pipeline::Options::default()
         })),
         reload: Some(Reload {

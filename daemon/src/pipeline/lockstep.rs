@@ -151,7 +151,8 @@ pub fn lockstep(
                 l.set_health(system_status(status), reason);
             }
         }
-        let (map, _) = perception.process(&pano, stamp, None, status, json)?;
+        let sinks = super::perceive::Outputs { json, record: None };
+        let (map, _) = perception.process(&pano, stamp, None, status, sinks)?;
         if let Some(l) = &mut link {
             l.publish_obstacles(&map);
             l.advance(stamp)?;

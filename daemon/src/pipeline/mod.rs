@@ -6,6 +6,7 @@
 mod capture;
 mod lockstep;
 mod perceive;
+mod record;
 pub mod slot;
 mod stitching;
 mod vehicle;
@@ -22,6 +23,7 @@ use halo_hal::frames::FramesConfig;
 use halo_hal::link::{Link, LinkHandle, SystemStatus};
 use halo_hal::recording::ReadMode;
 pub use lockstep::{lockstep, LockstepError, LockstepReport};
+pub use record::RecordTap;
 use slot::PanoSlot;
 use std::io::Write;
 use std::path::PathBuf;
@@ -87,6 +89,9 @@ pub struct Options {
     pub no_link: bool,
     /// Counters shared with the caller (e.g. `halo replay` waits on them).
     pub counters: Option<Arc<Counters>>,
+    /// `--record`: the running recording (made by the caller, so a bad path
+    /// fails before anything starts).
+    pub record: Option<Arc<RecordTap>>,
 }
 
 /// Builds and owns the running pipeline of one configuration.
@@ -243,11 +248,12 @@ impl Pipeline for Daemon {
                 });
             }
             {
-                let (cfg, frames, slot, counters) = (
+                let (cfg, frames, slot, counters, record) = (
                     Arc::clone(&cfg),
                     frames.clone(),
                     Arc::clone(&slot),
                     Arc::clone(&self.counters),
+                    self.opts.record.clone(),
                 );
                 // Leave one core for the detector.
                 let threads = std::thread::available_parallelism()
@@ -261,17 +267,19 @@ impl Pipeline for Daemon {
                             slot: Arc::clone(&slot),
                             counters: Arc::clone(&counters),
                             threads,
+                            record: record.clone(),
                         }) as Box<dyn Stage>)
                     }),
                 });
             }
             let make = {
-                let (cfg, slot, counters, link, json) = (
+                let (cfg, slot, counters, link, json, record) = (
                     Arc::clone(&cfg),
                     Arc::clone(&slot),
                     Arc::clone(&self.counters),
                     self.link.clone(),
                     self.opts.json.clone(),
+                    self.opts.record.clone(),
                 );
                 move |detector: Detector, avoider: crate::avoid::Avoider| perceive::PerceiveStage {
                     perception: perceive::Perception::new(Arc::clone(&cfg), detector, avoider),
@@ -279,6 +287,7 @@ impl Pipeline for Daemon {
                     link: link.clone(),
                     counters: Arc::clone(&counters),
                     json: json.clone(),
+                    record: record.clone(),
                     status: Arc::clone(&status),
                 }
             };
@@ -332,11 +341,15 @@ impl Pipeline for Daemon {
             }
         });
         *rate = Some((processed, now));
-        format!(
+        let mut s = format!(
             "{fps:.1} fps, frame sets {}, processed {processed}, detector {:.0} ms",
             c.frame_sets.load(Ordering::Relaxed),
             c.detect_us.load(Ordering::Relaxed) as f64 / 1000.0
-        )
+        );
+        if let Some(r) = self.opts.record.as_ref().and_then(|r| r.stats()) {
+            s.push_str(&format!(", recorded {} (dropped {})", r.written, r.dropped));
+        }
+        s
     }
 
     fn health(&self) -> Option<Health> {

@@ -2,6 +2,7 @@
 //! the link (sector map, setpoints) and the replay JSON line. The per-panorama
 //! work is [`Perception`], which lockstep replay drives directly.
 
+use super::record::RecordTap;
 use super::slot::{PanoFrame, PanoSlot};
 use super::{vehicle, Counters, JsonSink};
 use crate::avoid::{self, Avoider, DetectionReport, FrameSetInput, ReplayLine};
@@ -13,6 +14,13 @@ use halo_hal::link::{LinkHandle, ObstacleMap, VehicleSnapshot, VelocitySetpoint}
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
+
+/// Where a processed frame set's results go besides the link.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Outputs<'a> {
+    pub json: Option<&'a JsonSink>,
+    pub record: Option<&'a RecordTap>,
+}
 
 /// Detector and avoidance with their preallocated scratch.
 pub struct Perception {
@@ -64,15 +72,15 @@ impl Perception {
     }
 
     /// Detect and range one panorama at clock time `now_ns`; writes its JSON
-    /// line (with `status`) when asked. Returns the sector map for the link
-    /// and the detector's latency.
+    /// line (with `status`) and its recording messages when asked. Returns the
+    /// sector map for the link and the detector's latency.
     pub fn process(
         &mut self,
         pano: &PanoFrame,
         now_ns: u64,
         vehicle: Option<&VehicleSnapshot>,
         status: Status,
-        json: Option<&JsonSink>,
+        out: Outputs<'_>,
     ) -> Result<(ObstacleMap, Duration), detect::RunError> {
         let (w, h) = (self.cfg.panorama.width, self.cfg.panorama.height);
         let rgb = RgbImage {
@@ -98,7 +106,7 @@ impl Perception {
         }
         self.state =
             vehicle.map_or_else(avoid::VehicleState::default, |s| vehicle::state(s, now_ns));
-        let out = self.avoider.process(&FrameSetInput {
+        let av = self.avoider.process(&FrameSetInput {
             frame: pano.seq,
             t_s: ns_to_s(pano.stamp_ns),
             now_s: ns_to_s(now_ns),
@@ -107,27 +115,41 @@ impl Perception {
             vehicle: self.state,
         });
         let map = ObstacleMap {
-            distances_cm: out.sectors.0,
+            distances_cm: av.sectors.0,
             min_cm: self.min_cm,
             max_cm: self.max_cm,
             stamp_ns: pano.stamp_ns,
         };
-        if let Some(json) = json {
+        if out.json.is_some() || out.record.is_some() {
             let classes = &self.cfg.detector.classes;
-            let reports: heapless::Vec<DetectionReport<'_>, { avoid::MAX_DETECTIONS }> = out
+            let reports: heapless::Vec<DetectionReport<'_>, { avoid::MAX_DETECTIONS }> = av
                 .ranged
                 .iter()
                 .map(|r| DetectionReport::new(r, classes))
                 .collect();
-            let line = ReplayLine::new(
-                pano.seq.saturating_sub(1),
-                ns_to_s(pano.stamp_ns),
-                &reports,
-                &out.sectors,
-                status,
-                &pano.cameras_ok,
-            );
-            json.write(&line);
+            let frame = pano.seq.saturating_sub(1);
+            if let Some(json) = out.json {
+                json.write(&ReplayLine::new(
+                    frame,
+                    ns_to_s(pano.stamp_ns),
+                    &reports,
+                    &av.sectors,
+                    status,
+                    &pano.cameras_ok,
+                ));
+            }
+            if let Some(rec) = out.record {
+                rec.perception(
+                    frame,
+                    pano.stamp_ns,
+                    &reports,
+                    &av.sectors,
+                    status,
+                    &pano.cameras_ok,
+                    vehicle,
+                    now_ns,
+                );
+            }
         }
         Ok((map, timing.pre + timing.infer + timing.post))
     }
@@ -152,6 +174,7 @@ pub struct PerceiveStage {
     pub link: Option<Arc<LinkHandle>>,
     pub counters: Arc<Counters>,
     pub json: Option<JsonSink>,
+    pub record: Option<Arc<RecordTap>>,
     pub status: Arc<Mutex<Status>>,
 }
 
@@ -172,7 +195,10 @@ impl Stage for PerceiveStage {
                 now_ns,
                 snapshot.as_ref(),
                 status,
-                self.json.as_ref(),
+                Outputs {
+                    json: self.json.as_ref(),
+                    record: self.record.as_deref(),
+                },
             );
             let (map, latency) = match done {
                 Ok(r) => r,

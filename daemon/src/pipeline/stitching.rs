@@ -18,6 +18,7 @@ pub struct StitchStage {
     pub slot: Arc<PanoSlot>,
     pub counters: Arc<Counters>,
     pub threads: usize,
+    pub record: Option<Arc<super::record::RecordTap>>,
 }
 
 fn err(kind: StageErrorKind) -> impl Fn(&dyn std::fmt::Display) -> StageError {
@@ -89,6 +90,11 @@ impl Stage for StitchStage {
                 let _ = inputs.push(img);
             }
             seq += 1;
+            if let Some(rec) = &self.record {
+                for m in set.iter().flatten() {
+                    rec.frame(seq - 1, m.item.header(), m.item.pixels());
+                }
+            }
             match stitch_into(&mut stitcher, &inputs, &mut out, seq, stamp) {
                 Ok(mask) => {
                     self.counters.cameras_ok.store(mask, Ordering::Relaxed);

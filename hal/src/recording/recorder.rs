@@ -2,6 +2,10 @@
 //! copies into a preallocated buffer and hands it to a writer thread; when
 //! the writer falls behind (slow disk, JPEG encoding) there is no free buffer
 //! and the message is dropped and counted.
+//!
+//! A stop (SIGTERM) must not wait for a long queue of JPEG encodes:
+//! [`Recorder::finish_quickly`] drops the camera frames still queued (counted)
+//! and writes the rest, so the file closes valid up to the stop.
 
 use super::writer::{RecordingWriter, WriteError, WriterOptions};
 use super::{JsonTopic, RecordingInfo};
@@ -27,7 +31,13 @@ struct Counters {
     written: AtomicU64,
     dropped: AtomicU64,
     failed: AtomicU64,
+    /// Set by `finish_quickly`: queued camera frames are dropped, not encoded.
+    hurry: std::sync::atomic::AtomicBool,
 }
+
+/// Runs on the writer thread before each message is written: tests inject a
+/// slow disk with it.
+pub type WriteGate = Box<dyn FnMut() + Send>;
 
 #[derive(Debug, Clone, Copy)]
 enum Kind {
@@ -68,6 +78,18 @@ impl Recorder {
         queue: usize,
         max_frame_bytes: usize,
     ) -> Result<Self, WriteError> {
+        Self::start_gated(path, info, opts, queue, max_frame_bytes, None)
+    }
+
+    /// [`Self::start`] with a [`WriteGate`] before every write.
+    pub fn start_gated(
+        path: &Path,
+        info: RecordingInfo,
+        opts: WriterOptions,
+        queue: usize,
+        max_frame_bytes: usize,
+        gate: Option<WriteGate>,
+    ) -> Result<Self, WriteError> {
         let mut writer = RecordingWriter::create(path, info, opts)?;
         let queue = queue.max(1);
         // As many buffers as queue slots: a free buffer always finds a slot,
@@ -81,7 +103,9 @@ impl Recorder {
         let c = counters.clone();
         let thread = std::thread::Builder::new()
             .name("halo-recorder".into())
-            .spawn(move || write_loop(&mut writer, &jobs_rx, &free_tx, &c).and(writer.finish()))
+            .spawn(move || {
+                write_loop(&mut writer, &jobs_rx, &free_tx, &c, gate).and(writer.finish())
+            })
             .map_err(|source| WriteError::Io {
                 path: path.to_path_buf(),
                 source,
@@ -97,6 +121,15 @@ impl Recorder {
     /// A recorder for `airframe`'s cameras with its `[recording]` settings
     /// (rotation size, JPEG quality, queue length).
     pub fn for_airframe(airframe: &halo_config::Airframe, path: &Path) -> Result<Self, WriteError> {
+        Self::for_airframe_gated(airframe, path, None)
+    }
+
+    /// [`Self::for_airframe`] with a [`WriteGate`].
+    pub fn for_airframe_gated(
+        airframe: &halo_config::Airframe,
+        path: &Path,
+        gate: Option<WriteGate>,
+    ) -> Result<Self, WriteError> {
         let r = &airframe.recording;
         let max_frame = airframe
             .cameras
@@ -108,12 +141,13 @@ impl Recorder {
             max_file_bytes: Some(u64::from(r.max_file_mb) << 20),
             jpeg_quality: r.jpeg_quality,
         };
-        Self::start(
+        Self::start_gated(
             path,
             RecordingInfo::from_airframe(airframe),
             opts,
             r.queue_frames as usize,
             max_frame,
+            gate,
         )
     }
 
@@ -217,6 +251,18 @@ impl Recorder {
         }
     }
 
+    /// Like [`Self::finish`], but camera frames still queued are dropped
+    /// (and counted) rather than encoded.
+    pub fn finish_quickly(self) -> Result<(Vec<PathBuf>, RecorderStats), WriteError> {
+        self.hurry();
+        self.finish()
+    }
+
+    /// From now on, camera frames the writer has not started on are dropped.
+    pub fn hurry(&self) {
+        self.counters.hurry.store(true, Ordering::Relaxed);
+    }
+
     /// Writes what is queued, closes the files and returns them with the final counts.
     pub fn finish(mut self) -> Result<(Vec<PathBuf>, RecorderStats), WriteError> {
         self.jobs = None;
@@ -247,9 +293,32 @@ fn write_loop(
     jobs: &Receiver<Job>,
     free: &Sender<Vec<u8>>,
     c: &Counters,
+    mut gate: Option<WriteGate>,
 ) -> Result<(), WriteError> {
     let mut first_err = None;
-    while let Ok(job) = jobs.recv() {
+    loop {
+        let job = match jobs.try_recv() {
+            Ok(j) => j,
+            Err(mpsc::TryRecvError::Empty) => {
+                // Idle: flush, so what was recorded is on disk before more comes.
+                if let Err(e) = w.flush() {
+                    first_err.get_or_insert(e);
+                }
+                match jobs.recv() {
+                    Ok(j) => j,
+                    Err(_) => break,
+                }
+            }
+            Err(mpsc::TryRecvError::Disconnected) => break,
+        };
+        if c.hurry.load(Ordering::Relaxed) && matches!(job.kind, Kind::Camera { .. }) {
+            c.dropped.fetch_add(1, Ordering::Relaxed);
+            let _ = free.send(job.buf);
+            continue;
+        }
+        if let Some(g) = gate.as_mut() {
+            g();
+        }
         let r = match job.kind {
             Kind::Camera {
                 index,

@@ -352,6 +352,18 @@ impl RecordingWriter {
         self.write(ch, sequence, timestamp_ns)
     }
 
+    /// Hands what is buffered to the OS, so a crash loses at most the
+    /// messages after this (the file then reads up to there with `--salvage`).
+    pub fn flush(&mut self) -> Result<(), WriteError> {
+        let Some(m) = self.mcap.as_mut() else {
+            return Ok(());
+        };
+        match m.flush() {
+            Ok(()) => Ok(()),
+            Err(e) => Err(self.mcap_err(e)),
+        }
+    }
+
     /// Files written so far (the last one still open).
     pub fn paths(&self) -> &[PathBuf] {
         &self.paths

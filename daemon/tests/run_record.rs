@@ -1,0 +1,170 @@
+//! `halo run --replay REC --record OUT` as a child process, stopped by SIGTERM
+//! mid-run: the recording closes valid up to the stop, with camera frames,
+//! detections, sectors, health and the airframe snapshot, and reads back with
+//! halo's reader and with the Python `mcap` package.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use halo_hal::recording::{FrameSetReader, ReadMode, RecordingReader};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn repo(p: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
+}
+
+/// The binary under test; `HALO_BIN` names another build of it (a target
+/// directory shared between checkouts may hold someone else's).
+fn halo() -> Command {
+    Command::new(std::env::var_os("HALO_BIN").unwrap_or_else(|| env!("CARGO_BIN_EXE_halo").into()))
+}
+
+/// sim-5cam with the longest stale-after, so a loaded machine still records ACTIVE sets.
+fn airframe(dir: &Path) -> PathBuf {
+    let p = dir.join("sim-5cam-slow.toml");
+    let base = repo("config/airframes/sim-5cam.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "include = [{:?}]\n[avoidance]\nstale-after-ms = 5000\n",
+            base.to_str().unwrap()
+        ),
+    )
+    .unwrap();
+    p
+}
+
+fn python() -> PathBuf {
+    let p = std::env::var_os("HALO_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo(".venv/bin/python"));
+    assert!(
+        p.exists(),
+        "no Python at {}: run scripts/setup or set HALO_PYTHON",
+        p.display()
+    );
+    p
+}
+
+/// Messages per topic, read with halo's strict reader (a damaged file fails here).
+fn topics(path: &Path) -> BTreeMap<String, u64> {
+    let mut r = RecordingReader::open(path, ReadMode::Strict).unwrap();
+    let mut n = BTreeMap::new();
+    while let Some(m) = r.next_message().unwrap() {
+        *n.entry(m.channel.topic.clone()).or_insert(0) += 1;
+    }
+    // Metadata records are read as they come.
+    assert!(
+        r.metadata()
+            .iter()
+            .any(|(name, m)| name == "airframe" && m.contains_key("cameras")),
+        "no airframe snapshot: {:?}",
+        r.metadata()
+    );
+    n
+}
+
+#[test]
+fn sigterm_mid_run_leaves_a_valid_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("in.mcap");
+    // The daemon runs on after the recording ends; the stop is mid-run either way.
+    halo_hal::recording::synth::write_pattern(&rec, 5, 60, (640, 480), 30.0, 1_000_000_000)
+        .unwrap();
+    let out = dir.path().join("out.mcap");
+    let log = dir.path().join("stderr.log");
+    let mut child = halo()
+        .args(["run", "--airframe"])
+        .arg(airframe(dir.path()))
+        .arg("--replay")
+        .arg(&rec)
+        .arg("--link")
+        .arg(format!(
+            "file:{}",
+            dir.path().join("link.mavlink").display()
+        ))
+        .arg("--record")
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    // Wait (bounded) until perception has recorded something: its health message.
+    let t0 = Instant::now();
+    let mut seen = false;
+    while t0.elapsed() < Duration::from_secs(90) && !seen {
+        std::thread::sleep(Duration::from_millis(250));
+        let bytes = std::fs::read(&out).unwrap_or_default();
+        // A health message (the schema has `"status":{`, a message `"status":"`).
+        let needle = br#""status":""#;
+        seen = bytes.windows(needle.len()).any(|w| w == needle);
+        if let Ok(Some(st)) = child.try_wait() {
+            panic!(
+                "halo exited early with {st}:\n{}",
+                std::fs::read_to_string(&log).unwrap()
+            );
+        }
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(i32::try_from(child.id()).unwrap(), libc::SIGTERM) };
+    let st = child.wait().unwrap();
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(seen, "nothing recorded in 90 s:\n{text}");
+    assert_eq!(st.code(), Some(0), "{text}");
+    assert!(text.contains("recording closed"), "{text}");
+
+    let n = topics(&out);
+    for t in ["/detections", "/obstacle_sectors", "/health"] {
+        assert!(n.get(t).copied().unwrap_or(0) >= 1, "{t} missing: {n:?}");
+    }
+    let mut sets = FrameSetReader::open(&out, ReadMode::Strict).unwrap();
+    let mut full = 0;
+    while let Some(s) = sets.next_set().unwrap() {
+        full += usize::from(s.frames.iter().filter(|f| f.present).count() == 5);
+    }
+    assert!(full >= 1, "no complete frame set: {n:?}");
+
+    let py = Command::new(python())
+        .arg(repo("tests/recording-tools/mcap_check.py"))
+        .arg("read")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    for (topic, count) in &n {
+        assert_eq!(v["topics"][topic].as_u64(), Some(*count), "{topic}: {v}");
+    }
+    assert_eq!(
+        v["schemas"]["/camera/0/image"][0],
+        "foxglove.CompressedImage"
+    );
+    assert!(v["metadata"]["airframe"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|k| k == "airframe.toml"));
+}
+
+#[test]
+fn an_unwritable_record_path_fails_before_anything_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = halo()
+        .args(["run", "--airframe"])
+        .arg(airframe(dir.path()))
+        .arg("--record")
+        .arg(dir.path().join("no/such/dir/out.mcap"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(73),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
