@@ -114,6 +114,18 @@ fn sigterm_mid_run_leaves_a_valid_recording() {
     assert_eq!(st.code(), Some(0), "{text}");
     assert!(text.contains("recording closed"), "{text}");
 
+    // The `file:` link of `halo run` captured whole MAVLink 2 frames.
+    let cap = std::fs::read(dir.path().join("link.mavlink")).unwrap();
+    let mut d = halo_hal::link::frame::Decoder::new();
+    let mut heartbeats = 0;
+    d.push(&cap, |raw| {
+        if raw.message_id() == 0 {
+            heartbeats += 1;
+        }
+    });
+    assert!(heartbeats >= 1, "no HEARTBEAT in the file link");
+    assert_eq!((d.stats.garbage_bytes, d.stats.bad_crc), (0, 0));
+
     let n = topics(&out);
     for t in ["/detections", "/obstacle_sectors", "/health"] {
         assert!(n.get(t).copied().unwrap_or(0) >= 1, "{t} missing: {n:?}");
