@@ -18,6 +18,7 @@ pub mod import;
 pub mod proto;
 pub mod reader;
 pub mod recorder;
+mod recorder_thread;
 mod records;
 pub mod synth;
 pub mod writer;

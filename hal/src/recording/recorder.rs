@@ -7,12 +7,13 @@
 //! [`Recorder::finish_quickly`] drops the camera frames still queued (counted)
 //! and writes the rest, so the file closes valid up to the stop.
 
+use super::recorder_thread::{write_loop, Counters, Job, Kind};
 use super::writer::{RecordingWriter, WriteError, WriterOptions};
 use super::{JsonTopic, RecordingInfo};
 use crate::camera::PixelFormat;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{self, Receiver, Sender, SyncSender, TrySendError};
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
@@ -26,38 +27,9 @@ pub struct RecorderStats {
     pub failed: u64,
 }
 
-#[derive(Debug, Default)]
-struct Counters {
-    written: AtomicU64,
-    dropped: AtomicU64,
-    failed: AtomicU64,
-    /// Set by `finish_quickly`: queued camera frames are dropped, not encoded.
-    hurry: std::sync::atomic::AtomicBool,
-}
-
 /// Runs on the writer thread before each message is written: tests inject a
 /// slow disk with it.
 pub type WriteGate = Box<dyn FnMut() + Send>;
-
-#[derive(Debug, Clone, Copy)]
-enum Kind {
-    Camera {
-        index: usize,
-        format: PixelFormat,
-        width: u32,
-        height: u32,
-        stride: u32,
-    },
-    Json(JsonTopic),
-}
-
-#[derive(Debug)]
-struct Job {
-    kind: Kind,
-    sequence: u32,
-    timestamp_ns: u64,
-    buf: Vec<u8>,
-}
 
 /// Handle the pipeline records through.
 #[derive(Debug)]
@@ -286,66 +258,4 @@ impl Drop for Recorder {
             let _ = t.join();
         }
     }
-}
-
-fn write_loop(
-    w: &mut RecordingWriter,
-    jobs: &Receiver<Job>,
-    free: &Sender<Vec<u8>>,
-    c: &Counters,
-    mut gate: Option<WriteGate>,
-) -> Result<(), WriteError> {
-    let mut first_err = None;
-    loop {
-        let job = match jobs.try_recv() {
-            Ok(j) => j,
-            Err(mpsc::TryRecvError::Empty) => {
-                // Idle: flush, so what was recorded is on disk before more comes.
-                if let Err(e) = w.flush() {
-                    first_err.get_or_insert(e);
-                }
-                match jobs.recv() {
-                    Ok(j) => j,
-                    Err(_) => break,
-                }
-            }
-            Err(mpsc::TryRecvError::Disconnected) => break,
-        };
-        if c.hurry.load(Ordering::Relaxed) && matches!(job.kind, Kind::Camera { .. }) {
-            c.dropped.fetch_add(1, Ordering::Relaxed);
-            let _ = free.send(job.buf);
-            continue;
-        }
-        if let Some(g) = gate.as_mut() {
-            g();
-        }
-        let r = match job.kind {
-            Kind::Camera {
-                index,
-                format,
-                width,
-                height,
-                stride,
-            } => w.write_raw(
-                index,
-                job.sequence,
-                job.timestamp_ns,
-                format,
-                width,
-                height,
-                stride,
-                &job.buf,
-            ),
-            Kind::Json(t) => w.write_json(t, job.sequence, job.timestamp_ns, &job.buf),
-        };
-        match r {
-            Ok(()) => c.written.fetch_add(1, Ordering::Relaxed),
-            Err(e) => {
-                first_err.get_or_insert(e);
-                c.failed.fetch_add(1, Ordering::Relaxed)
-            }
-        };
-        let _ = free.send(job.buf);
-    }
-    first_err.map_or(Ok(()), Err)
 }
