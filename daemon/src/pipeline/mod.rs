@@ -4,8 +4,10 @@
 //! detector and avoidance and feeds the link.
 
 mod capture;
+mod lockstep;
 mod perceive;
 pub use perceive::to_avoid;
+mod record;
 pub mod slot;
 mod stitching;
 mod vehicle;
@@ -21,6 +23,8 @@ use halo_hal::clock::Clock;
 use halo_hal::frames::FramesConfig;
 use halo_hal::link::{Link, LinkHandle, SystemStatus};
 use halo_hal::recording::ReadMode;
+pub use lockstep::{lockstep, LockstepError, LockstepReport};
+pub use record::RecordTap;
 use slot::PanoSlot;
 use std::io::Write;
 use std::path::PathBuf;
@@ -86,6 +90,9 @@ pub struct Options {
     pub no_link: bool,
     /// Counters shared with the caller (e.g. `halo replay` waits on them).
     pub counters: Option<Arc<Counters>>,
+    /// `--record`: the running recording (made by the caller, so a bad path
+    /// fails before anything starts).
+    pub record: Option<Arc<RecordTap>>,
 }
 
 /// Builds and owns the running pipeline of one configuration.
@@ -242,11 +249,12 @@ impl Pipeline for Daemon {
                 });
             }
             {
-                let (cfg, frames, slot, counters) = (
+                let (cfg, frames, slot, counters, record) = (
                     Arc::clone(&cfg),
                     frames.clone(),
                     Arc::clone(&slot),
                     Arc::clone(&self.counters),
+                    self.opts.record.clone(),
                 );
                 // Leave one core for the detector.
                 let threads = std::thread::available_parallelism()
@@ -260,26 +268,27 @@ impl Pipeline for Daemon {
                             slot: Arc::clone(&slot),
                             counters: Arc::clone(&counters),
                             threads,
+                            record: record.clone(),
                         }) as Box<dyn Stage>)
                     }),
                 });
             }
             let make = {
-                let (cfg, slot, counters, link, json) = (
+                let (cfg, slot, counters, link, json, record) = (
                     Arc::clone(&cfg),
                     Arc::clone(&slot),
                     Arc::clone(&self.counters),
                     self.link.clone(),
                     self.opts.json.clone(),
+                    self.opts.record.clone(),
                 );
                 move |detector: Detector, avoider: crate::avoid::Avoider| perceive::PerceiveStage {
-                    cfg: Arc::clone(&cfg),
-                    detector,
-                    avoider,
+                    perception: perceive::Perception::new(Arc::clone(&cfg), detector, avoider),
                     slot: Arc::clone(&slot),
                     link: link.clone(),
                     counters: Arc::clone(&counters),
                     json: json.clone(),
+                    record: record.clone(),
                     status: Arc::clone(&status),
                 }
             };
@@ -333,11 +342,15 @@ impl Pipeline for Daemon {
             }
         });
         *rate = Some((processed, now));
-        format!(
+        let mut s = format!(
             "{fps:.1} fps, frame sets {}, processed {processed}, detector {:.0} ms",
             c.frame_sets.load(Ordering::Relaxed),
             c.detect_us.load(Ordering::Relaxed) as f64 / 1000.0
-        )
+        );
+        if let Some(r) = self.opts.record.as_ref().and_then(|r| r.stats()) {
+            s.push_str(&format!(", recorded {} (dropped {})", r.written, r.dropped));
+        }
+        s
     }
 
     fn health(&self) -> Option<Health> {
@@ -353,19 +366,26 @@ impl Pipeline for Daemon {
                 reason: "frame sets stale".into(),
             });
         }
-        let ok = self.counters.cameras_ok.load(Ordering::Relaxed);
-        let lost: Vec<&str> = self
-            .cameras
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| ok & (1 << i) == 0)
-            .map(|(_, n)| n.as_str())
-            .collect();
-        (!lost.is_empty()).then(|| Health {
-            status: Status::Critical,
-            reason: format!("camera lost: {}", lost.join(", ")),
-        })
+        cameras_health(
+            &self.cameras,
+            self.counters.cameras_ok.load(Ordering::Relaxed),
+        )
     }
+}
+
+/// Critical when a camera gave no usable frame to the newest frame set
+/// (bit i of `ok`: camera i did).
+fn cameras_health(cameras: &[String], ok: u64) -> Option<Health> {
+    let lost: Vec<&str> = cameras
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| ok & (1 << i) == 0)
+        .map(|(_, n)| n.as_str())
+        .collect();
+    (!lost.is_empty()).then(|| Health {
+        status: Status::Critical,
+        reason: format!("camera lost: {}", lost.join(", ")),
+    })
 }
 
 const CAPTURE_NAMES: [&str; 8] = [
