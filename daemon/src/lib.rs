@@ -5,10 +5,12 @@
 //! [`run`] wires them to the hardware under the [`supervisor`].
 
 pub mod avoid;
+pub mod bench;
 pub mod cli;
 pub mod detect;
 pub mod exit;
 pub mod health;
+pub mod latency;
 pub mod logging;
 pub mod notify;
 pub mod pipeline;

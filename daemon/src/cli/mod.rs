@@ -1,6 +1,7 @@
 //! The command line (CONTRACT "Command line"). Parsing and exit codes live
 //! here; each subcommand is a small function over the library.
 
+mod bench;
 mod calibrate;
 mod calibrate_report;
 mod check_config;
@@ -52,6 +53,8 @@ pub enum Command {
     Detect(detect::DetectArgs),
     /// Refine camera extrinsics from image features; print residuals; write the airframe file.
     Calibrate(calibrate::CalibrateArgs),
+    /// Measure the pipeline on a recording: fps, latency percentiles, CPU, RSS, allocations.
+    Bench(bench::BenchArgs),
     /// Render the airframe's camera ring from a 360° photo, with obstacles and ground truth.
     SimRig(sim_rig::SimRigArgs),
 }
@@ -79,5 +82,6 @@ pub fn main() -> ExitCode {
         Command::Detect(args) => detect::main(args),
         Command::Calibrate(args) => calibrate::main(args),
         Command::SimRig(args) => sim_rig::main(args),
+        Command::Bench(args) => bench::main(args),
     })
 }

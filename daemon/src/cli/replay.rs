@@ -111,6 +111,7 @@ pub fn main(args: ReplayArgs) -> u8 {
                 json,
                 no_link: args.link.is_none(),
                 counters: Some(Arc::clone(&counters)),
+                tracer: None,
             })),
             reload: None,
         };

@@ -11,6 +11,7 @@ mod vehicle;
 
 use crate::detect::Detector;
 use crate::health::{Health, Status};
+use crate::latency::Tracer;
 use crate::run::{BoxFuture, Bus, Pipeline, RunError};
 use crate::supervisor::{Stage, StageError, StageErrorKind, StageSpec};
 use capture::{CaptureStage, Source};
@@ -85,6 +86,8 @@ pub struct Options {
     pub no_link: bool,
     /// Counters shared with the caller (e.g. `halo replay` waits on them).
     pub counters: Option<Arc<Counters>>,
+    /// Latency tracing shared with the caller (`halo bench` reads it).
+    pub tracer: Option<Arc<Tracer>>,
 }
 
 /// Builds and owns the running pipeline of one configuration.
@@ -93,6 +96,9 @@ pub struct Daemon {
     opts: Options,
     link: Option<Arc<LinkHandle>>,
     forwarder: Option<tokio::task::JoinHandle<()>>,
+    /// Writes the latency line once a minute.
+    latency_log: Option<tokio::task::JoinHandle<()>>,
+    tracer: Option<Arc<Tracer>>,
     counters: Arc<Counters>,
     stale_ns: u64,
     clock: Option<Arc<dyn Clock>>,
@@ -190,11 +196,20 @@ impl Pipeline for Daemon {
             let avoider = crate::avoid::Avoider::from_airframe(&cfg)
                 .map_err(|e| RunError::Config(format!("avoidance: {e}")))?;
             let sources = sources(&cfg, &self.opts, &clock)?;
+            let tracer = match (&self.tracer, &self.opts.tracer) {
+                (Some(t), _) | (None, Some(t)) => Arc::clone(t),
+                (None, None) => {
+                    Arc::new(Tracer::new(0).map_err(|e| RunError::Config(format!("latency: {e}")))?)
+                }
+            };
+            self.tracer = Some(Arc::clone(&tracer));
+            self.latency_log = Some(tokio::spawn(log_latency(Arc::clone(&tracer))));
             if !self.opts.no_link {
                 let link = Link::start(&cfg, Arc::clone(&clock))
                     .await
                     .map_err(|e| RunError::Config(format!("link {}: {e}", cfg.link.address)))?;
                 let link = Arc::new(link);
+                link.observe_obstacles(Arc::clone(&tracer) as _);
                 self.link = Some(Arc::clone(&link));
                 let mut health = bus.health.clone();
                 self.forwarder = Some(tokio::spawn(async move {
@@ -280,6 +295,7 @@ impl Pipeline for Daemon {
                     counters: Arc::clone(&counters),
                     json: json.clone(),
                     status: Arc::clone(&status),
+                    tracer: Arc::clone(&tracer),
                 }
             };
             let first = make(detector, avoider);
@@ -304,6 +320,9 @@ impl Pipeline for Daemon {
         Box::pin(async move {
             if let Some(f) = self.forwarder.take() {
                 f.abort();
+            }
+            if let Some(l) = self.latency_log.take() {
+                l.abort();
             }
             if let Some(json) = &self.opts.json {
                 json.flush();
@@ -364,6 +383,17 @@ impl Pipeline for Daemon {
             status: Status::Critical,
             reason: format!("camera lost: {}", lost.join(", ")),
         })
+    }
+}
+
+/// Once a minute: p50/p99/max of every stage over that minute.
+async fn log_latency(tracer: Arc<Tracer>) {
+    let period = std::time::Duration::from_secs(60);
+    let mut tick = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
+    loop {
+        tick.tick().await;
+        let s = tracer.take_interval();
+        tracing::info!("latency ms p50/p99/max: {}", crate::latency::log_line(&s));
     }
 }
 

@@ -21,6 +21,7 @@ pub struct PerceiveStage {
     pub counters: Arc<Counters>,
     pub json: Option<JsonSink>,
     pub status: Arc<Mutex<crate::health::Status>>,
+    pub tracer: Arc<crate::latency::Tracer>,
 }
 
 impl std::fmt::Debug for PerceiveStage {
@@ -69,6 +70,7 @@ impl Stage for PerceiveStage {
                 height: h,
                 data: &pano.mask,
             };
+            let detect_start = clock.now_ns();
             let timing = self.detector.detect_panorama(
                 &rgb,
                 Some(&mask),
@@ -88,6 +90,7 @@ impl Stage for PerceiveStage {
                 let _ = dets.push(to_avoid(d));
             }
             let now_ns = clock.now_ns();
+            let detect_ns = now_ns.saturating_sub(detect_start);
             let snapshot = self.link.as_ref().map(|l| l.vehicle());
             let state = snapshot
                 .as_ref()
@@ -109,6 +112,13 @@ impl Stage for PerceiveStage {
             if let Some(link) = &self.link {
                 link.publish_obstacles(&map);
             }
+            self.tracer.frame(&crate::latency::FrameTimes {
+                stamp_ns: pano.stamp_ns,
+                assembled_ns: pano.assembled_ns,
+                stitched_ns: pano.stitched_ns,
+                detect_ns,
+                avoid_ns: clock.now_ns().saturating_sub(now_ns),
+            });
             if let Some(json) = &self.json {
                 let status = *self.status.lock().unwrap_or_else(|p| p.into_inner());
                 let classes = &cfg.detector.classes;

@@ -10,6 +10,9 @@ pub struct PanoFrame {
     pub seq: u64,
     /// Capture time of the frame set (clock ns).
     pub stamp_ns: u64,
+    /// When the stitcher had the whole set, and when the panorama was done (clock ns).
+    pub assembled_ns: u64,
+    pub stitched_ns: u64,
     pub rgb: Vec<u8>,
     pub mask: Vec<u8>,
     pub cameras_ok: heapless::Vec<bool, 8>,
@@ -21,6 +24,8 @@ impl PanoFrame {
         Self {
             seq: 0,
             stamp_ns: 0,
+            assembled_ns: 0,
+            stitched_ns: 0,
             rgb: vec![0; px * 3],
             mask: vec![0; px],
             cameras_ok: heapless::Vec::new(),

@@ -67,6 +67,7 @@ impl Stage for StitchStage {
                 }
                 continue;
             };
+            let assembled_ns = ctx.clock().now_ns();
             let Some(mut out) = self.slot.take_spare() else {
                 continue;
             };
@@ -101,6 +102,8 @@ impl Stage for StitchStage {
                     seq += 1;
                     out.seq = seq;
                     out.stamp_ns = stamp;
+                    out.assembled_ns = assembled_ns;
+                    out.stitched_ns = ctx.clock().now_ns();
                     self.counters.frame_sets.fetch_add(1, Ordering::Relaxed);
                     self.counters.last_set_ns.store(stamp, Ordering::Relaxed);
                     self.slot.publish(out);

@@ -48,6 +48,20 @@ pub(crate) struct Shared {
     pub connected: AtomicBool,
     pub envelope: Envelope,
     pub clock: Arc<dyn Clock>,
+    /// Told of the first send of every fresh sector map (latency tracing).
+    pub observer: std::sync::OnceLock<Arc<dyn ObstacleObserver>>,
+}
+
+/// Sees each new sector map go out: `stamp_ns` is the map's capture time,
+/// `latency_ns` the capture→send time. Called on the link task: keep it short.
+pub trait ObstacleObserver: Send + Sync {
+    fn obstacle_sent(&self, stamp_ns: u64, latency_ns: u64);
+}
+
+impl std::fmt::Debug for dyn ObstacleObserver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ObstacleObserver")
+    }
 }
 
 /// Entry point.
@@ -78,6 +92,7 @@ impl Link {
             connected: AtomicBool::new(false),
             envelope: Envelope::from_config(&cfg.avoidance),
             clock,
+            observer: std::sync::OnceLock::new(),
         });
         let (stop, stop_rx) = tokio::sync::watch::channel(false);
         let join = tokio::spawn(task::run(tc, shared.clone(), udp, stop_rx));
@@ -123,6 +138,11 @@ impl LinkHandle {
                 Err(r)
             }
         }
+    }
+
+    /// Install the observer of OBSTACLE_DISTANCE sends; false if one is set already.
+    pub fn observe_obstacles(&self, observer: Arc<dyn ObstacleObserver>) -> bool {
+        self.shared.observer.set(observer).is_ok()
     }
 
     /// Lock-free copy of what the link knows about the vehicle.

@@ -88,6 +88,8 @@ struct Core {
     bad_input_log: LogLimit,
     send_err_log: LogLimit,
     reported_bad: u64,
+    /// Stamp of the last map shown to the observer (each map once).
+    observed_stamp: u64,
 }
 
 pub(crate) async fn run(
@@ -109,6 +111,7 @@ pub(crate) async fn run(
         bad_input_log: LogLimit::new(LOG_GAP_NS),
         send_err_log: LogLimit::new(LOG_GAP_NS),
         reported_bad: 0,
+        observed_stamp: 0,
         shared,
         cfg,
     };
@@ -330,6 +333,12 @@ impl Core {
             Counters::bump(&c.obstacle_stale_sent);
         } else {
             c.latency(age / 1000);
+            if map.stamp_ns != self.observed_stamp {
+                self.observed_stamp = map.stamp_ns;
+                if let Some(o) = self.shared.observer.get() {
+                    o.obstacle_sent(map.stamp_ns, age);
+                }
+            }
         }
         Ok(())
     }

@@ -1,0 +1,154 @@
+//! `halo bench --json --plot` on a short synthetic recording: every CONTRACT
+//! field present and sane, and the plot a valid PNG.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo(p: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
+}
+
+/// sim-5cam with the longest stale-after, so a loaded machine's slow detector
+/// still yields sector maps that the link sends (and bench can time).
+fn airframe(dir: &Path) -> PathBuf {
+    let p = dir.join("sim-5cam-slow.toml");
+    let base = repo("config/airframes/sim-5cam.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "include = [{:?}]\n[avoidance]\nstale-after-ms = 5000\n",
+            base.to_str().unwrap()
+        ),
+    )
+    .unwrap();
+    p
+}
+
+/// The halo under test; `HALO_BIN` points at another build (a shared target
+/// directory's `debug/halo` may be another checkout's by the time tests run).
+fn halo() -> Command {
+    Command::new(std::env::var_os("HALO_BIN").unwrap_or_else(|| env!("CARGO_BIN_EXE_halo").into()))
+}
+
+fn num(v: &Value, path: &str) -> f64 {
+    let mut x = v;
+    for k in path.split('.') {
+        x = &x[k];
+    }
+    x.as_f64()
+        .unwrap_or_else(|| panic!("{path} is not a number in {v}"))
+}
+
+#[test]
+fn bench_json_has_every_contract_field_and_the_plot_is_a_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("pattern.mcap");
+    // 4 s at 10 fps: a few processed frame sets even for a slow debug detector.
+    halo_hal::recording::synth::write_pattern(&rec, 5, 40, (640, 480), 10.0, 1_000_000_000)
+        .unwrap();
+    let png_path = dir.path().join("bench.png");
+    let out = halo()
+        .arg("bench")
+        .arg("--airframe")
+        .arg(airframe(dir.path()))
+        .arg("--recording")
+        .arg(&rec)
+        .args(["--frames", "3", "--json", "--plot"])
+        .arg(&png_path)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let j: Value =
+        serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout:?}\n{stderr}"));
+
+    let frames = j["frames"].as_u64().expect("frames");
+    assert!((1..=40).contains(&frames), "{j}");
+    assert!(num(&j, "fps") > 0.0, "{j}");
+    let (p50, p99, max) = (
+        num(&j, "latency_ms.p50"),
+        num(&j, "latency_ms.p99"),
+        num(&j, "latency_ms.max"),
+    );
+    assert!(p50 > 0.0 && p50 <= p99 && p99 <= max, "{j}");
+    // Capture→send cannot beat the stages it goes through.
+    for s in ["capture", "stitch", "detect", "avoid"] {
+        let (a, b) = (
+            num(&j, &format!("stages_ms.{s}.p50")),
+            num(&j, &format!("stages_ms.{s}.p99")),
+        );
+        assert!(a >= 0.0 && a <= b, "{s}: {j}");
+    }
+    assert!(num(&j, "stages_ms.detect.p50") > 0.0, "{j}");
+    assert!(num(&j, "stages_ms.stitch.p50") > 0.0, "{j}");
+    assert!(
+        p50 >= num(&j, "stages_ms.detect.p50") * 0.99,
+        "end to end below the detector alone: {j}"
+    );
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get()) as f64;
+    let cpu = num(&j, "cpu_percent");
+    assert!(cpu > 0.0 && cpu <= cores * 100.0 * 1.1, "{j}");
+    let rss = num(&j, "rss_mb");
+    assert!(rss > 10.0 && rss < 8192.0, "{j}");
+    // The halo binary counts allocations: a number, never null.
+    assert!(num(&j, "allocs_per_frame") >= 0.0, "{j}");
+    assert!(j["bounding_stage"].is_string(), "{j}");
+
+    let bytes = std::fs::read(&png_path).unwrap();
+    assert!(bytes.len() < 200_000, "plot is {} bytes", bytes.len());
+    let decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+    let reader = decoder.read_info().expect("a valid PNG");
+    let info = reader.info();
+    assert!(
+        info.width >= 400 && info.height >= 300,
+        "{}x{}",
+        info.width,
+        info.height
+    );
+}
+
+#[test]
+fn bench_table_and_bad_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = halo()
+        .arg("bench")
+        .arg("--airframe")
+        .arg(airframe(dir.path()))
+        .arg("--recording")
+        .arg(dir.path().join("none.mcap"))
+        .output()
+        .unwrap();
+    assert_eq!(missing.status.code(), Some(64));
+    let bad = dir.path().join("bad.mcap");
+    std::fs::write(&bad, b"not a recording at all").unwrap();
+    let damaged = halo()
+        .arg("bench")
+        .arg("--airframe")
+        .arg(airframe(dir.path()))
+        .arg("--recording")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert_eq!(
+        damaged.status.code(),
+        Some(65),
+        "{}",
+        String::from_utf8_lossy(&damaged.stderr)
+    );
+    let zero = halo()
+        .args([
+            "bench",
+            "--frames",
+            "0",
+            "--airframe",
+            "x.toml",
+            "--recording",
+            "x.mcap",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(zero.status.code(), Some(64));
+}
