@@ -27,6 +27,8 @@ pub struct Report {
     /// Frame sets the stitcher completed (the detector takes the newest).
     pub frame_sets_stitched: u64,
     pub warmup_frames: u64,
+    /// Sector maps already older than `avoidance.stale-after-ms` when first sent.
+    pub stale_sends: u64,
     pub wall_s: f64,
     /// Cameras that delivered to the last frame set, of `cameras`.
     pub cameras_ok: u32,
@@ -74,6 +76,7 @@ impl Report {
             "peak_rss_mb": opt(self.peak_rss_mb),
             "bounding_stage": self.bounding().name(),
             "latency_samples": e2e.count,
+            "stale_sends": self.stale_sends,
             "frame_sets_stitched": self.frame_sets_stitched,
             "warmup_frames": self.warmup_frames,
             "wall_s": r2(self.wall_s),
@@ -115,13 +118,15 @@ impl Report {
         }
         let _ = writeln!(
             t,
-            "cpu {}  rss {} (peak {})  allocs/frame {}  cameras ok {}/{}",
+            "cpu {}  rss {} (peak {})  allocs/frame {}  cameras ok {}/{}  stale maps {}/{}",
             num(self.cpu_percent, " %"),
             num(self.rss_mb, " MiB"),
             num(self.peak_rss_mb, " MiB"),
             num(self.allocs_per_frame, ""),
             self.cameras_ok,
-            self.cameras
+            self.cameras,
+            self.stale_sends,
+            self.stage(Stage::EndToEnd).count
         );
         t
     }

@@ -242,6 +242,7 @@ async fn run(
             no_link: false,
             counters: Some(Arc::clone(counters)),
             tracer: Some(Arc::clone(tracer)),
+            replay_loop: false,
         })),
         reload: None,
     };
@@ -282,6 +283,7 @@ fn report(
         peak_rss_mb: peak,
         frame_sets_stitched: counters.frame_sets.load(Ordering::Relaxed),
         warmup_frames: warmup,
+        stale_sends: tracer.stale_sends(),
         cameras_ok: counters.cameras_ok.load(Ordering::Relaxed).count_ones(),
         cameras,
         ..Report::default()

@@ -112,6 +112,7 @@ pub fn main(args: ReplayArgs) -> u8 {
                 no_link: args.link.is_none(),
                 counters: Some(Arc::clone(&counters)),
                 tracer: None,
+                replay_loop: false,
             })),
             reload: None,
         };

@@ -18,6 +18,9 @@ pub struct RunArgs {
     /// Take camera frames from this recording instead of V4L2 (paced in real time).
     #[arg(long)]
     pub replay: Option<PathBuf>,
+    /// With `--replay`: start the recording again whenever it ends (soak tests).
+    #[arg(long, requires = "replay")]
+    pub replay_loop: bool,
     /// Override `link.address` (e.g. `udpout:127.0.0.1:14540`).
     #[arg(long)]
     pub link: Option<String>,
@@ -121,6 +124,7 @@ async fn serve(cfg: Airframe, args: RunArgs) -> u8 {
         watchdog: notify::watchdog_from_env(),
         pipeline: Box::new(crate::pipeline::Daemon::new(crate::pipeline::Options {
             replay: args.replay.clone(),
+            replay_loop: args.replay_loop,
             ..crate::pipeline::Options::default()
         })),
         reload: Some(Reload {

@@ -44,6 +44,8 @@ struct Inner {
     /// Fixed capacity; full means later frame sets are not kept in the series.
     series: Vec<Sample>,
     first_stamp_ns: Option<u64>,
+    /// Maps that were already stale at their first send.
+    stale_sends: u64,
 }
 
 /// Shared by the perception stage, the link observer and the reporters.
@@ -65,6 +67,7 @@ impl Tracer {
                 interval: StageHistograms::new()?,
                 series: Vec::with_capacity(series_capacity),
                 first_stamp_ns: None,
+                stale_sends: 0,
             }),
         })
     }
@@ -100,9 +103,11 @@ impl Tracer {
         }
     }
 
-    /// The link sent the sector map of the frame set captured at `stamp_ns`.
-    pub fn sent(&self, stamp_ns: u64, latency_ns: u64) {
+    /// The link sent the sector map of the frame set captured at `stamp_ns`
+    /// for the first time; `stale`: as all unknown, being too old by then.
+    pub fn sent(&self, stamp_ns: u64, latency_ns: u64, stale: bool) {
         let mut g = self.lock();
+        g.stale_sends += u64::from(stale);
         g.total.record_ns(Stage::EndToEnd, latency_ns);
         g.interval.record_ns(Stage::EndToEnd, latency_ns);
         // The map just sent is nearly always the newest frame set.
@@ -115,6 +120,11 @@ impl Tracer {
         {
             s.e2e_ms = ms(latency_ns);
         }
+    }
+
+    /// Sector maps that were already stale when first sent.
+    pub fn stale_sends(&self) -> u64 {
+        self.lock().stale_sends
     }
 
     /// Everything since start.
@@ -137,8 +147,8 @@ impl Tracer {
 }
 
 impl halo_hal::link::ObstacleObserver for Tracer {
-    fn obstacle_sent(&self, stamp_ns: u64, latency_ns: u64) {
-        self.sent(stamp_ns, latency_ns);
+    fn obstacle_sent(&self, stamp_ns: u64, latency_ns: u64, stale: bool) {
+        self.sent(stamp_ns, latency_ns, stale);
     }
 }
 
@@ -177,7 +187,7 @@ mod tests {
     fn frames_and_sends_fill_histograms_and_series() {
         let t = Tracer::new(2).unwrap();
         t.frame(&times(1000));
-        t.sent(1_000_000_000, 150_000_000);
+        t.sent(1_000_000_000, 150_000_000, true);
         t.frame(&times(1100));
         t.frame(&times(1200)); // beyond the series capacity: histograms only
         let s = t.totals();
@@ -185,6 +195,7 @@ mod tests {
         assert!((s[Stage::Capture as usize].p50_ms - 2.0).abs() < 0.01);
         assert!((s[Stage::Stitch as usize].p50_ms - 10.0).abs() < 0.01);
         assert_eq!(s[Stage::EndToEnd as usize].count, 1);
+        assert_eq!(t.stale_sends(), 1);
         let series = t.series();
         assert_eq!(series.len(), 2);
         assert!((series[0].e2e_ms - 150.0).abs() < 1e-9);

@@ -22,6 +22,10 @@ pub struct CaptureStage {
     pub source: Source,
     pub frames: FramesConfig,
     pub counters: std::sync::Arc<super::Counters>,
+    /// Replay: start the recording again when it ends (soak tests).
+    pub looped: bool,
+    /// Cameras in the pipeline (every one must end a pass before the next).
+    pub cameras: u64,
 }
 
 /// Replay starts once the stitcher takes frames (a recording played into a
@@ -50,6 +54,34 @@ fn replay_start(ctx: &StageContext, counters: &super::Counters) -> Option<u64> {
     )
 }
 
+/// Start of replay pass `pass` (≥ 1): once every camera has ended pass
+/// `pass - 1`, the first to ask picks a start all cameras share. No camera can
+/// ask for `pass + 1` before every camera has read `pass`'s start, since it
+/// waits for all of them to end `pass`.
+fn next_pass_start(
+    ctx: &StageContext,
+    counters: &super::Counters,
+    pass: u64,
+    cameras: u64,
+) -> Option<u64> {
+    use std::sync::atomic::Ordering;
+    while counters.sources_ended.load(Ordering::Acquire) < pass * cameras {
+        if ctx.should_stop() {
+            return None;
+        }
+        ctx.beat();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let mut g = counters
+        .replay_pass
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if g.0 < pass {
+        *g = (pass, ctx.clock().now_ns() + 100_000_000);
+    }
+    Some(g.1)
+}
+
 fn open(source: &Source, start_ns: u64) -> Result<Box<dyn Camera>, camera::CameraError> {
     Ok(match source {
         Source::Replay { path, index, opts } => Box::new(camera::ReplayCamera::open_at(
@@ -68,13 +100,14 @@ fn device(e: impl std::fmt::Display) -> StageError {
 
 impl Stage for CaptureStage {
     fn run(&mut self, ctx: &StageContext) -> Result<(), StageError> {
-        let start_ns = match self.source {
+        let mut start_ns = match self.source {
             Source::Replay { .. } => match replay_start(ctx, &self.counters) {
                 Some(t) => t,
                 None => return Ok(()),
             },
             Source::V4l2(_) => 0,
         };
+        let mut pass = 0u64;
         let mut cam = open(&self.source, start_ns).map_err(device)?;
         let bus = FrameBus::new(&self.frames).map_err(device)?;
         let len = cam.format().frame_len();
@@ -88,8 +121,16 @@ impl Stage for CaptureStage {
                     CamKind::Ended => {
                         self.counters
                             .sources_ended
-                            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        return Ok(());
+                            .fetch_add(1, std::sync::atomic::Ordering::AcqRel);
+                        if !self.looped {
+                            return Ok(());
+                        }
+                        pass += 1;
+                        start_ns = match next_pass_start(ctx, &self.counters, pass, self.cameras) {
+                            Some(t) => t,
+                            None => return Ok(()),
+                        };
+                        cam = open(&self.source, start_ns).map_err(device)?;
                     }
                     CamKind::Timeout | CamKind::Overrun => ctx.beat(),
                     _ => return Err(device(e)),

@@ -47,6 +47,8 @@ pub struct Counters {
     pub stitch_ready: std::sync::atomic::AtomicBool,
     /// Clock time all replay cameras map the recording's first frame to.
     pub replay_start_ns: AtomicU64,
+    /// Looped replay: (pass, clock time its first frame maps to).
+    pub replay_pass: Mutex<(u64, u64)>,
 }
 
 /// Where `halo replay --out-json` lines go.
@@ -86,6 +88,8 @@ pub struct Options {
     pub no_link: bool,
     /// Counters shared with the caller (e.g. `halo replay` waits on them).
     pub counters: Option<Arc<Counters>>,
+    /// Replay the recording over and over (`halo run --replay-loop`).
+    pub replay_loop: bool,
     /// Latency tracing shared with the caller (`halo bench` reads it).
     pub tracer: Option<Arc<Tracer>>,
 }
@@ -239,6 +243,8 @@ impl Pipeline for Daemon {
                 });
             }
             let mut specs = Vec::new();
+            let n_cameras = sources.len() as u64;
+            let looped = self.opts.replay_loop;
             for (i, source) in sources.into_iter().enumerate() {
                 let frames = frames.clone();
                 let counters = Arc::clone(&self.counters);
@@ -251,6 +257,8 @@ impl Pipeline for Daemon {
                             source: source.clone(),
                             frames: frames.clone(),
                             counters: Arc::clone(&counters),
+                            looped,
+                            cameras: n_cameras,
                         }) as Box<dyn Stage>)
                     }),
                 });

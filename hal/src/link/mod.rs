@@ -53,9 +53,11 @@ pub(crate) struct Shared {
 }
 
 /// Sees each new sector map go out: `stamp_ns` is the map's capture time,
-/// `latency_ns` the capture→send time. Called on the link task: keep it short.
+/// `latency_ns` the capture→send time, `stale` whether it was already older
+/// than `avoidance.stale-after-ms` (sent as all unknown). Called on the link
+/// task: keep it short.
 pub trait ObstacleObserver: Send + Sync {
-    fn obstacle_sent(&self, stamp_ns: u64, latency_ns: u64);
+    fn obstacle_sent(&self, stamp_ns: u64, latency_ns: u64, stale: bool);
 }
 
 impl std::fmt::Debug for dyn ObstacleObserver {

@@ -333,11 +333,12 @@ impl Core {
             Counters::bump(&c.obstacle_stale_sent);
         } else {
             c.latency(age / 1000);
-            if map.stamp_ns != self.observed_stamp {
-                self.observed_stamp = map.stamp_ns;
-                if let Some(o) = self.shared.observer.get() {
-                    o.obstacle_sent(map.stamp_ns, age);
-                }
+        }
+        // A map already too old at its first send still went out (as unknown).
+        if map.stamp_ns != 0 && map.stamp_ns != self.observed_stamp {
+            self.observed_stamp = map.stamp_ns;
+            if let Some(o) = self.shared.observer.get() {
+                o.obstacle_sent(map.stamp_ns, age, stale);
             }
         }
         Ok(())
