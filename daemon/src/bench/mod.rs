@@ -23,7 +23,11 @@ pub struct Report {
     pub cpu_percent: Option<f64>,
     pub rss_mb: Option<f64>,
     pub peak_rss_mb: Option<f64>,
+    /// Per processed frame set (CONTRACT `allocs_per_frame`).
     pub allocs_per_frame: Option<f64>,
+    /// The same allocations per stitched frame set (capture and stitch run
+    /// at camera rate; the detector takes only the newest panorama).
+    pub allocs_per_stitched_set: Option<f64>,
     /// Frame sets the stitcher completed (the detector takes the newest).
     pub frame_sets_stitched: u64,
     pub warmup_frames: u64,
@@ -74,6 +78,7 @@ impl Report {
             "rss_mb": opt(self.rss_mb),
             "allocs_per_frame": opt(self.allocs_per_frame),
             "peak_rss_mb": opt(self.peak_rss_mb),
+            "allocs_per_stitched_set": opt(self.allocs_per_stitched_set),
             "bounding_stage": self.bounding().name(),
             "latency_samples": e2e.count,
             "stale_sends": self.stale_sends,

@@ -21,7 +21,8 @@ pub struct BenchArgs {
     pub airframe: PathBuf,
     #[arg(long)]
     pub recording: PathBuf,
-    /// Stop after this many processed frame sets (default: the whole recording).
+    /// Stop after this many processed frame sets, replaying the recording
+    /// again as often as needed (default: the recording once).
     #[arg(long)]
     pub frames: Option<u64>,
     /// Print the CONTRACT JSON object instead of the table.
@@ -40,6 +41,7 @@ pub struct BenchArgs {
 struct Mark {
     at: Instant,
     processed: u64,
+    stitched: u64,
     allocs: Option<u64>,
     cpu_s: Option<f64>,
 }
@@ -49,6 +51,7 @@ impl Mark {
         Self {
             at: Instant::now(),
             processed: c.processed.load(Ordering::Relaxed),
+            stitched: c.frame_sets.load(Ordering::Relaxed),
             allocs: alloc::allocations(),
             cpu_s: procstat::cpu_seconds(),
         }
@@ -216,7 +219,8 @@ async fn run(
             if g.warm.is_none() && processed >= warm {
                 g.warm = Some(Mark::now(&c));
             }
-            let ended = c.sources_ended.load(Ordering::Relaxed) >= n_cameras;
+            // Looping (--frames given), only the count ends the run.
+            let ended = limit.is_none() && c.sources_ended.load(Ordering::Relaxed) >= n_cameras;
             let last = c.last_set_ns.load(Ordering::Relaxed);
             let done = c.last_processed_set_ns.load(Ordering::Relaxed);
             let reached = limit.is_some_and(|n| processed >= n);
@@ -242,7 +246,7 @@ async fn run(
             no_link: false,
             counters: Some(Arc::clone(counters)),
             tracer: Some(Arc::clone(tracer)),
-            replay_loop: false,
+            replay_loop: args.frames.is_some(),
         })),
         reload: None,
     };
@@ -298,11 +302,16 @@ fn report(
             r.fps = n as f64 / dt;
             r.cpu_percent = a.cpu_s.zip(b.cpu_s).map(|(x, y)| (y - x) / dt * 100.0);
         }
+        let allocs = a
+            .allocs
+            .zip(b.allocs)
+            .map(|(x, y)| y.saturating_sub(x) as f64);
         if n > 0 {
-            r.allocs_per_frame = a
-                .allocs
-                .zip(b.allocs)
-                .map(|(x, y)| y.saturating_sub(x) as f64 / n as f64);
+            r.allocs_per_frame = allocs.map(|k| k / n as f64);
+        }
+        let stitched = b.stitched.saturating_sub(a.stitched);
+        if stitched > 0 {
+            r.allocs_per_stitched_set = allocs.map(|k| k / stitched as f64);
         }
     }
     r
