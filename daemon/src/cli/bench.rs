@@ -281,7 +281,11 @@ fn report(
     };
     let (rss, peak) = procstat::memory_mb();
     let mut r = Report {
-        frames: end.map_or(0, |e| e.processed),
+        // Every frame set processed, including any finished after the end mark.
+        frames: counters
+            .processed
+            .load(Ordering::Relaxed)
+            .max(end.map_or(0, |e| e.processed)),
         stages: tracer.totals(),
         rss_mb: rss,
         peak_rss_mb: peak,
