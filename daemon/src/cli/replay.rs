@@ -113,6 +113,8 @@ pub fn main(args: ReplayArgs) -> u8 {
                 no_link: args.link.is_none(),
                 counters: Some(Arc::clone(&counters)),
                 record: None,
+                tracer: None,
+                replay_loop: false,
             })),
             reload: None,
         };

@@ -152,7 +152,9 @@ pub fn lockstep(
             }
         }
         let sinks = super::perceive::Outputs { json, record: None };
-        let (map, _) = perception.process(&pano, stamp, None, status, sinks)?;
+        let map = perception
+            .process(&pano, &|| stamp, None, status, sinks)?
+            .map;
         if let Some(l) = &mut link {
             l.publish_obstacles(&map);
             l.advance(stamp)?;

@@ -14,6 +14,7 @@ mod vehicle;
 
 use crate::detect::Detector;
 use crate::health::{Health, Status};
+use crate::latency::Tracer;
 use crate::run::{BoxFuture, Bus, Pipeline, RunError};
 use crate::supervisor::{Stage, StageError, StageErrorKind, StageSpec};
 use capture::{CaptureStage, Source};
@@ -51,6 +52,8 @@ pub struct Counters {
     pub stitch_ready: std::sync::atomic::AtomicBool,
     /// Clock time all replay cameras map the recording's first frame to.
     pub replay_start_ns: AtomicU64,
+    /// Looped replay: (pass, clock time its first frame maps to).
+    pub replay_pass: Mutex<(u64, u64)>,
 }
 
 /// Where `halo replay --out-json` lines go.
@@ -93,6 +96,10 @@ pub struct Options {
     /// `--record`: the running recording (made by the caller, so a bad path
     /// fails before anything starts).
     pub record: Option<Arc<RecordTap>>,
+    /// Replay the recording over and over (`halo run --replay-loop`).
+    pub replay_loop: bool,
+    /// Latency tracing shared with the caller (`halo bench` reads it).
+    pub tracer: Option<Arc<Tracer>>,
 }
 
 /// Builds and owns the running pipeline of one configuration.
@@ -101,6 +108,9 @@ pub struct Daemon {
     opts: Options,
     link: Option<Arc<LinkHandle>>,
     forwarder: Option<tokio::task::JoinHandle<()>>,
+    /// Writes the latency line once a minute.
+    latency_log: Option<tokio::task::JoinHandle<()>>,
+    tracer: Option<Arc<Tracer>>,
     counters: Arc<Counters>,
     stale_ns: u64,
     clock: Option<Arc<dyn Clock>>,
@@ -198,11 +208,20 @@ impl Pipeline for Daemon {
             let avoider = crate::avoid::Avoider::from_airframe(&cfg)
                 .map_err(|e| RunError::Config(format!("avoidance: {e}")))?;
             let sources = sources(&cfg, &self.opts, &clock)?;
+            let tracer = match (&self.tracer, &self.opts.tracer) {
+                (Some(t), _) | (None, Some(t)) => Arc::clone(t),
+                (None, None) => {
+                    Arc::new(Tracer::new(0).map_err(|e| RunError::Config(format!("latency: {e}")))?)
+                }
+            };
+            self.tracer = Some(Arc::clone(&tracer));
+            self.latency_log = Some(tokio::spawn(log_latency(Arc::clone(&tracer))));
             if !self.opts.no_link {
                 let link = Link::start(&cfg, Arc::clone(&clock))
                     .await
                     .map_err(|e| RunError::Config(format!("link {}: {e}", cfg.link.address)))?;
                 let link = Arc::new(link);
+                link.observe_obstacles(Arc::clone(&tracer) as _);
                 self.link = Some(Arc::clone(&link));
                 let mut health = bus.health.clone();
                 self.forwarder = Some(tokio::spawn(async move {
@@ -232,6 +251,8 @@ impl Pipeline for Daemon {
                 });
             }
             let mut specs = Vec::new();
+            let n_cameras = sources.len() as u64;
+            let looped = self.opts.replay_loop;
             for (i, source) in sources.into_iter().enumerate() {
                 let frames = frames.clone();
                 let counters = Arc::clone(&self.counters);
@@ -244,6 +265,8 @@ impl Pipeline for Daemon {
                             source: source.clone(),
                             frames: frames.clone(),
                             counters: Arc::clone(&counters),
+                            looped,
+                            cameras: n_cameras,
                         }) as Box<dyn Stage>)
                     }),
                 });
@@ -290,6 +313,7 @@ impl Pipeline for Daemon {
                     json: json.clone(),
                     record: record.clone(),
                     status: Arc::clone(&status),
+                    tracer: Arc::clone(&tracer),
                 }
             };
             let first = make(detector, avoider);
@@ -314,6 +338,9 @@ impl Pipeline for Daemon {
         Box::pin(async move {
             if let Some(f) = self.forwarder.take() {
                 f.abort();
+            }
+            if let Some(l) = self.latency_log.take() {
+                l.abort();
             }
             if let Some(json) = &self.opts.json {
                 json.flush();
@@ -386,6 +413,17 @@ fn cameras_health(cameras: &[String], ok: u64) -> Option<Health> {
         status: Status::Critical,
         reason: format!("camera lost: {}", lost.join(", ")),
     })
+}
+
+/// Once a minute: p50/p99/max of every stage over that minute.
+async fn log_latency(tracer: Arc<Tracer>) {
+    let period = std::time::Duration::from_secs(60);
+    let mut tick = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
+    loop {
+        tick.tick().await;
+        let s = tracer.take_interval();
+        tracing::info!("latency ms p50/p99/max: {}", crate::latency::log_line(&s));
+    }
 }
 
 const CAPTURE_NAMES: [&str; 8] = [

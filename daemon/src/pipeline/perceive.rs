@@ -22,6 +22,17 @@ pub struct Outputs<'a> {
     pub record: Option<&'a RecordTap>,
 }
 
+/// What [`Perception::process`] made of one panorama.
+#[derive(Debug, Clone, Copy)]
+pub struct Processed {
+    /// The sector map for the link.
+    pub map: ObstacleMap,
+    /// The detector's latency.
+    pub detect: Duration,
+    /// The clock time avoidance ran at.
+    pub now_ns: u64,
+}
+
 /// Detector and avoidance with their preallocated scratch.
 pub struct Perception {
     cfg: Arc<Airframe>,
@@ -72,17 +83,18 @@ impl Perception {
         }
     }
 
-    /// Detect and range one panorama at clock time `now_ns`; writes its JSON
-    /// line (with `status`) and its recording messages when asked. Returns the
-    /// sector map for the link and the detector's latency.
+    /// Detect and range one panorama; `now` gives the clock time once the
+    /// detector is done (the frame set's age then is what the sectors must
+    /// answer for). Writes its JSON line (with `status`) and its recording
+    /// messages when asked.
     pub fn process(
         &mut self,
         pano: &PanoFrame,
-        now_ns: u64,
+        now: &dyn Fn() -> u64,
         vehicle: Option<&VehicleSnapshot>,
         status: Status,
         out: Outputs<'_>,
-    ) -> Result<(ObstacleMap, Duration), detect::RunError> {
+    ) -> Result<Processed, detect::RunError> {
         let (w, h) = (self.cfg.panorama.width, self.cfg.panorama.height);
         let rgb = RgbImage {
             width: w,
@@ -105,6 +117,7 @@ impl Perception {
         for d in &self.found {
             let _ = self.dets.push(to_avoid(d));
         }
+        let now_ns = now();
         self.state =
             vehicle.map_or_else(avoid::VehicleState::default, |s| vehicle::state(s, now_ns));
         let av = self.avoider.process(&FrameSetInput {
@@ -152,7 +165,11 @@ impl Perception {
                 );
             }
         }
-        Ok((map, timing.pre + timing.infer + timing.post))
+        Ok(Processed {
+            map,
+            detect: timing.pre + timing.infer + timing.post,
+            now_ns,
+        })
     }
 
     /// The avoidance setpoint for the state of the last `process`, if any.
@@ -177,6 +194,7 @@ pub struct PerceiveStage {
     pub json: Option<JsonSink>,
     pub record: Option<Arc<RecordTap>>,
     pub status: Arc<Mutex<Status>>,
+    pub tracer: Arc<crate::latency::Tracer>,
 }
 
 impl Stage for PerceiveStage {
@@ -188,12 +206,12 @@ impl Stage for PerceiveStage {
             let Some(pano) = self.slot.wait(Duration::from_millis(100)) else {
                 continue;
             };
-            let now_ns = clock.now_ns();
             let snapshot = self.link.as_ref().map(|l| l.vehicle());
             let status = *self.status.lock().unwrap_or_else(|p| p.into_inner());
+            let now = || clock.now_ns();
             let done = self.perception.process(
                 &pano,
-                now_ns,
+                &now,
                 snapshot.as_ref(),
                 status,
                 Outputs {
@@ -201,7 +219,11 @@ impl Stage for PerceiveStage {
                     record: self.record.as_deref(),
                 },
             );
-            let (map, latency) = match done {
+            let Processed {
+                map,
+                detect: latency,
+                now_ns,
+            } = match done {
                 Ok(r) => r,
                 Err(e) => {
                     self.slot.give_back(pano);
@@ -211,6 +233,13 @@ impl Stage for PerceiveStage {
             if let Some(link) = &self.link {
                 link.publish_obstacles(&map);
             }
+            self.tracer.frame(&crate::latency::FrameTimes {
+                stamp_ns: pano.stamp_ns,
+                assembled_ns: pano.assembled_ns,
+                stitched_ns: pano.stitched_ns,
+                detect_ns: u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX),
+                avoid_ns: clock.now_ns().saturating_sub(now_ns),
+            });
             self.counters.processed.fetch_add(1, Ordering::Relaxed);
             self.counters.detect_us.store(
                 u64::try_from(latency.as_micros()).unwrap_or(u64::MAX),

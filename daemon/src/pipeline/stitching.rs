@@ -68,6 +68,7 @@ impl Stage for StitchStage {
                 }
                 continue;
             };
+            let assembled_ns = ctx.clock().now_ns();
             let Some(mut out) = self.slot.take_spare() else {
                 continue;
             };
@@ -98,6 +99,8 @@ impl Stage for StitchStage {
             match stitch_into(&mut stitcher, &inputs, &mut out, seq, stamp) {
                 Ok(mask) => {
                     self.counters.cameras_ok.store(mask, Ordering::Relaxed);
+                    out.assembled_ns = assembled_ns;
+                    out.stitched_ns = ctx.clock().now_ns();
                     self.counters.frame_sets.fetch_add(1, Ordering::Relaxed);
                     self.counters.last_set_ns.store(stamp, Ordering::Relaxed);
                     self.slot.publish(out);

@@ -50,6 +50,22 @@ pub(crate) struct Shared {
     pub connected: AtomicBool,
     pub envelope: Envelope,
     pub clock: Arc<dyn Clock>,
+    /// Told of the first send of every fresh sector map (latency tracing).
+    pub observer: std::sync::OnceLock<Arc<dyn ObstacleObserver>>,
+}
+
+/// Sees each new sector map go out: `stamp_ns` is the map's capture time,
+/// `latency_ns` the capture→send time, `stale` whether it was already older
+/// than `avoidance.stale-after-ms` (sent as all unknown). Called on the link
+/// task: keep it short.
+pub trait ObstacleObserver: Send + Sync {
+    fn obstacle_sent(&self, stamp_ns: u64, latency_ns: u64, stale: bool);
+}
+
+impl std::fmt::Debug for dyn ObstacleObserver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ObstacleObserver")
+    }
 }
 
 /// Entry point.
@@ -80,6 +96,7 @@ impl Link {
             connected: AtomicBool::new(false),
             envelope: Envelope::from_config(&cfg.avoidance),
             clock,
+            observer: std::sync::OnceLock::new(),
         });
         let (stop, stop_rx) = tokio::sync::watch::channel(false);
         let join = tokio::spawn(task::run(tc, shared.clone(), udp, stop_rx));
@@ -125,6 +142,11 @@ impl LinkHandle {
                 Err(r)
             }
         }
+    }
+
+    /// Install the observer of OBSTACLE_DISTANCE sends; false if one is set already.
+    pub fn observe_obstacles(&self, observer: Arc<dyn ObstacleObserver>) -> bool {
+        self.shared.observer.set(observer).is_ok()
     }
 
     /// Lock-free copy of what the link knows about the vehicle.
