@@ -80,9 +80,21 @@ impl Stage for CaptureStage {
         let len = cam.format().frame_len();
         let mut publisher = bus.publisher(self.camera, len).map_err(device)?;
         ctx.set_ready();
+        let mut bad_frames = 0u64;
         while !ctx.should_stop() {
             match publisher.publish_from(cam.as_mut()) {
                 Ok(_) => ctx.beat(),
+                // One undecodable frame is one frame missing, not a dead camera:
+                // failing would restart the source and (replaying) meet the same
+                // frame again. A camera that only sends bad frames ages out of
+                // the frame sets like a silent one, so its sectors go unknown.
+                Err(FramesError::Camera(e @ camera::CameraError::BadFrame { .. })) => {
+                    bad_frames += 1;
+                    if bad_frames.is_power_of_two() {
+                        tracing::warn!(error = %e, bad_frames, "frame skipped");
+                    }
+                    ctx.beat();
+                }
                 Err(FramesError::Camera(e)) => match e.kind() {
                     // The recording is over: nothing more will come.
                     CamKind::Ended => {
