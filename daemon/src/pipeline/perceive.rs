@@ -53,6 +53,7 @@ impl Stage for PerceiveStage {
         let mut dets: heapless::Vec<avoid::Detection, { avoid::MAX_DETECTIONS }> =
             heapless::Vec::new();
         let clock = Arc::clone(ctx.clock());
+        let delay = test_delay();
         ctx.set_ready();
         while !ctx.should_stop() {
             ctx.beat();
@@ -76,6 +77,13 @@ impl Stage for PerceiveStage {
                 &cfg.detector.obstacle_classes,
                 &mut found,
             );
+            if let Some(d) = delay {
+                // Fault injection only: no heartbeat while "detecting" longer.
+                let until = std::time::Instant::now() + d;
+                while std::time::Instant::now() < until && !ctx.should_stop() {
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+            }
             let timing = match timing {
                 Ok(t) => t,
                 Err(e) => {
@@ -156,6 +164,23 @@ impl Stage for PerceiveStage {
         }
         Ok(())
     }
+}
+
+/// `HALO_TEST_DETECT_DELAY_MS`: extra time added to every detector pass, for
+/// the fault-injection tests (a slow or hung detector). Read once per stage
+/// start; unset (as the shipped unit leaves it) adds nothing, and a set value
+/// is logged as a warning at every stage start so it cannot go unnoticed.
+pub const TEST_DELAY_ENV: &str = "HALO_TEST_DETECT_DELAY_MS";
+
+fn test_delay() -> Option<Duration> {
+    let ms: u64 = std::env::var(TEST_DELAY_ENV).ok()?.trim().parse().ok()?;
+    if ms > 0 {
+        tracing::warn!(
+            ms,
+            "{TEST_DELAY_ENV} set: every detector pass is slowed (test only)"
+        );
+    }
+    (ms > 0).then(|| Duration::from_millis(ms))
 }
 
 fn ns_to_s(ns: u64) -> f64 {
