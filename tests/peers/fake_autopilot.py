@@ -6,6 +6,8 @@ GLOBAL_POSITION_INT, answers SET_MESSAGE_INTERVAL with COMMAND_ACK, follows a
 mode schedule, and logs every message it receives as one JSON line so the Rust
 test can check what halo sent. Optional abuse: random bytes and a flood of
 pre-encoded frames (bad CRC, truncated, unknown ids, a second autopilot).
+Fault injection for the HIL suite: `--reboot-at T --reboot-gap G` goes silent
+for G seconds at T, then comes back as a new boot (time_boot_ms from 0).
 """
 import argparse
 import json
@@ -124,6 +126,10 @@ def main():
     ap.add_argument("--flood-rate", type=float, default=0.0, help="hostile frames per second")
     ap.add_argument("--abuse-after", type=float, default=1.0,
                     help="seconds of clean traffic first, so the real autopilot is followed")
+    ap.add_argument("--reboot-at", type=float, default=-1.0,
+                    help="seconds: go silent here (an autopilot rebooting)")
+    ap.add_argument("--reboot-gap", type=float, default=2.0,
+                    help="seconds of silence; then a new boot, time_boot_ms from 0")
     args = ap.parse_args()
 
     conn = open_link(args.url, args.sysid, args.log)
@@ -145,6 +151,8 @@ def main():
     periods = {"hb": 1.0 / args.hb_hz, "att": 0.05, "pos": 0.1, "rng": 0.1, "gpi": 0.2, "abuse": 0.01}
     mode_name = schedule[0][1]
     flood_i = 0
+    boot_t0 = 0.0  # peer time of the current boot
+    rebooted = False
     log.write(json.dumps({"t": 0.0, "type": "_MODE", "mode": mode_name}) + "\n")
 
     def send(msg):
@@ -161,8 +169,19 @@ def main():
         if current != mode_name:
             mode_name = current
             log.write(json.dumps({"t": now, "type": "_MODE", "mode": mode_name}) + "\n")
-        boot_ms = int(now * 1000) & 0xFFFFFFFF
-        if now >= nxt["hb"]:
+        silent = False
+        if args.reboot_at >= 0 and not rebooted and now >= args.reboot_at:
+            if now < args.reboot_at + args.reboot_gap:
+                silent = True  # rebooting: nothing goes out, what arrives is still logged
+            else:
+                rebooted = True
+                boot_t0 = now
+                log.write(json.dumps({"t": now, "type": "_REBOOT"}) + "\n")
+        boot_ms = int((now - boot_t0) * 1000) & 0xFFFFFFFF
+        if silent:
+            for k in ("hb", "att", "pos", "rng", "gpi"):
+                nxt[k] = max(nxt[k], args.reboot_at + args.reboot_gap)
+        elif now >= nxt["hb"]:
             nxt["hb"] += periods["hb"]
             base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             if args.armed:
@@ -170,18 +189,18 @@ def main():
             send(mavlink.MAVLink_heartbeat_message(
                 mavlink.MAV_TYPE_QUADROTOR, autopilot, base,
                 custom_mode(args.flavour, mode_name), mavlink.MAV_STATE_ACTIVE, 3))
-        if now >= nxt["att"]:
+        if not silent and now >= nxt["att"]:
             nxt["att"] += periods["att"]
             send(mavlink.MAVLink_attitude_message(boot_ms, 0.1, -0.2, 1.5, 0.01, 0.02, 0.03))
-        if now >= nxt["pos"]:
+        if not silent and now >= nxt["pos"]:
             nxt["pos"] += periods["pos"]
             send(mavlink.MAVLink_local_position_ned_message(boot_ms, 1.0, 2.0, -3.0, 0.5, 0.0, -0.1))
-        if now >= nxt["rng"]:
+        if not silent and now >= nxt["rng"]:
             nxt["rng"] += periods["rng"]
             send(mavlink.MAVLink_distance_sensor_message(
                 boot_ms, 10, 4000, 250, mavlink.MAV_DISTANCE_SENSOR_LASER, 0,
                 mavlink.MAV_SENSOR_ROTATION_PITCH_270, 255))
-        if now >= nxt["gpi"]:
+        if not silent and now >= nxt["gpi"]:
             nxt["gpi"] += periods["gpi"]
             send(mavlink.MAVLink_global_position_int_message(
                 boot_ms, 473977420, 85455940, 491000, 3000, 50, 0, -10, 9000))
