@@ -1,0 +1,194 @@
+//! HIL scenarios: the whole daemon as a child process on the shipped
+//! recordings, a pymavlink fake autopilot on its link, and everything sent
+//! checked against the CONTRACT and the recording's ground truth
+//! (tests/README.md, "HIL suite", says what each proves).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod hil_support;
+
+use hil_support::checks::{self, Expect, MAV_STATE_ACTIVE};
+use hil_support::recordings::Truth;
+use hil_support::{airframe, fixture, free_udp_port, json_lines, serial, Flavour, Halo, Peer};
+use std::path::Path;
+
+/// `halo replay --link … --out-json` on `rec`: every line against the truth,
+/// every map sent traced to a line. Returns the lines.
+fn replay_against_truth(dir: &Path, af: &Path, rec: &Path) -> Vec<serde_json::Value> {
+    let e = Expect::from_airframe(af);
+    let port = free_udp_port();
+    let peer = Peer::start(dir, "peer", port, Flavour::Px4, 30.0, &[]);
+    let out = dir.join("out.jsonl");
+    let mut halo = Halo::replay(dir, af, rec, port, &out);
+    let (code, _) = halo.wait_exit(std::time::Duration::from_secs(40));
+    assert_eq!(code, Some(0), "{}", halo.log());
+    drop(peer);
+    let recs = hil_support::Peer::records_of(&dir.join("peer.jsonl"));
+    let (statuses, maps, _) = checks::all(&recs, &e, Flavour::Px4, 1);
+    assert!(
+        statuses.contains(&MAV_STATE_ACTIVE),
+        "never ACTIVE: {statuses:?}"
+    );
+    let lines = json_lines(&out);
+    checks::lines(&lines, &e, &Truth::read(rec));
+    checks::sent_maps_come_from_frame_sets(&maps, &lines);
+    lines
+}
+
+fn clear_lines(lines: &[serde_json::Value], e: &Expect) -> usize {
+    lines
+        .iter()
+        .filter(|l| {
+            l["obstacle_distance_cm"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|v| v.as_i64() == Some(e.clear_cm()))
+        })
+        .count()
+}
+
+#[test]
+fn static_obstacles_never_clear_where_seen_and_detected() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let af = airframe(dir.path(), "af", "", "");
+    let rec = fixture("sim-5cam.mcap");
+    let truth = Truth::read(&rec);
+    assert_eq!(truth.at(0).len(), 2, "sim-5cam: person and car");
+    let lines = replay_against_truth(dir.path(), &af, &rec);
+    assert!(!lines.is_empty());
+}
+
+#[test]
+fn approach_is_never_clear_where_the_person_is_detected() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let af = airframe(dir.path(), "af", "", "");
+    let rec = fixture("approach.mcap");
+    let truth = Truth::read(&rec);
+    let (first, last) = (truth.at(0)[0].range_m, truth.at(89)[0].range_m);
+    assert!(first > last + 4.0, "the person closes in: {first} → {last}");
+    replay_against_truth(dir.path(), &af, &rec);
+}
+
+#[test]
+fn empty_scene_is_reported_clear_all_round() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let af = airframe(dir.path(), "af", "", "");
+    let rec = fixture("empty.mcap");
+    let lines = replay_against_truth(dir.path(), &af, &rec);
+    let e = Expect::from_airframe(&af);
+    // Five healthy 100° cameras see the whole horizon, and there is nothing in it.
+    assert!(
+        clear_lines(&lines, &e) > 0,
+        "a fresh, empty, fully seen ring was never all clear: {lines:?}"
+    );
+}
+
+#[test]
+fn one_real_camera_leaves_the_rest_of_the_ring_unknown() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let (af, rec) = hil_support::recordings::vtest(dir.path(), 25);
+    let e = Expect::from_airframe(&af);
+    let unseen = e.unseen_bins(&[true]);
+    assert!(unseen.len() > 50, "a 65° camera leaves most bins unseen");
+    let lines = replay_against_truth(dir.path(), &af, &rec);
+    for l in &lines {
+        let d = &l["obstacle_distance_cm"];
+        for &b in &unseen {
+            assert_eq!(d[b], checks::UNKNOWN, "bin {b} must be unknown: {l}");
+        }
+    }
+}
+
+/// `halo run` against a peer of `flavour` in `modes`, armed, system id 7.
+fn run_with_peer(
+    dir: &Path,
+    af: &Path,
+    flavour: Flavour,
+    modes: &str,
+) -> (Expect, Vec<serde_json::Value>) {
+    let e = Expect::from_airframe(af);
+    // Six seconds of sim-5cam at 10 fps, so a loaded machine still processes a few sets.
+    let rec = dir.join("sim-6s.mcap");
+    hil_support::recordings::rewrite(af, &fixture("sim-5cam.mcap"), &rec, 60, |_, _| {
+        hil_support::recordings::Frame::Keep
+    });
+    let port = free_udp_port();
+    let mut peer = Peer::start(
+        dir,
+        "peer",
+        port,
+        flavour,
+        11.0,
+        &["--sysid", "7", "--armed", "--modes", modes],
+    );
+    let mut halo = Halo::run(dir, af, &rec, port, &[]);
+    peer.wait();
+    halo.stop();
+    let recs = peer.records();
+    (e, recs)
+}
+
+#[test]
+fn px4_peer_outside_offboard_gets_no_setpoints() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let af = hil_support::airframe_10fps(
+        dir.path(),
+        "af",
+        "offboard = true\ncruise-velocity-mps = [1.0, 0.0, 0.0]",
+        "",
+    );
+    let (e, recs) = run_with_peer(dir.path(), &af, Flavour::Px4, "POSCTL:0");
+    let (_, _, sp) = checks::all(&recs, &e, Flavour::Px4, 7);
+    assert_eq!(sp, 0);
+}
+
+#[test]
+fn px4_offboard_on_then_off_streams_gated_setpoints_only_while_on() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let af = hil_support::airframe_10fps(
+        dir.path(),
+        "af",
+        "offboard = true\ncruise-velocity-mps = [1.0, 0.0, 0.0]",
+        "",
+    );
+    let (e, recs) = run_with_peer(dir.path(), &af, Flavour::Px4, "OFFBOARD:0,POSCTL:8");
+    let (_, _, sp) = checks::all(&recs, &e, Flavour::Px4, 7);
+    assert!(sp > 0, "no setpoints in OFFBOARD");
+}
+
+#[test]
+fn ardupilot_guided_gets_gated_setpoints() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let af = hil_support::airframe_10fps(
+        dir.path(),
+        "af",
+        "offboard = true\ncruise-velocity-mps = [1.0, 0.0, 0.0]",
+        "",
+    );
+    let (e, recs) = run_with_peer(dir.path(), &af, Flavour::ArduPilot, "GUIDED:0,LOITER:8");
+    let (_, _, sp) = checks::all(&recs, &e, Flavour::ArduPilot, 7);
+    assert!(sp > 0, "no setpoints in GUIDED");
+}
+
+#[test]
+fn offboard_off_sends_no_setpoints_even_in_offboard_mode() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let af = hil_support::airframe_10fps(
+        dir.path(),
+        "af",
+        "offboard = false\ncruise-velocity-mps = [1.0, 0.0, 0.0]",
+        "",
+    );
+    let (e, recs) = run_with_peer(dir.path(), &af, Flavour::Px4, "OFFBOARD:0");
+    let (statuses, _, sp) = checks::all(&recs, &e, Flavour::Px4, 7);
+    assert_eq!(sp, 0);
+    assert!(statuses.contains(&MAV_STATE_ACTIVE), "{statuses:?}");
+}
