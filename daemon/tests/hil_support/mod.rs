@@ -244,6 +244,14 @@ impl Drop for Peer {
     }
 }
 
+/// The binary under test: `$HALO_BIN` (a copy, where several checkouts share
+/// one target dir and overwrite each other's `target/debug/halo`), else this
+/// build's.
+pub fn halo_bin() -> PathBuf {
+    std::env::var_os("HALO_BIN")
+        .map_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_halo")), PathBuf::from)
+}
+
 /// `halo` as a child; stderr goes to a file; killed when dropped.
 pub struct Halo {
     child: Child,
@@ -253,7 +261,7 @@ pub struct Halo {
 impl Halo {
     /// `halo run --airframe A --replay REC --link udpout:127.0.0.1:PORT`.
     pub fn run(dir: &Path, airframe: &Path, rec: &Path, port: u16, env: &[(&str, &str)]) -> Halo {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_halo"));
+        let mut cmd = Command::new(halo_bin());
         cmd.args(["run", "--airframe"])
             .arg(airframe)
             .arg("--replay")
@@ -266,7 +274,7 @@ impl Halo {
     /// the same pipeline, paced in real time, with one JSON line per
     /// processed frame set to hold what was sent against.
     pub fn replay(dir: &Path, airframe: &Path, rec: &Path, port: u16, out: &Path) -> Halo {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_halo"));
+        let mut cmd = Command::new(halo_bin());
         cmd.arg("replay")
             .arg(rec)
             .arg("--airframe")
