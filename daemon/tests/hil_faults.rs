@@ -42,7 +42,11 @@ fn replay(dir: &Path, af: &Path, rec: &Path) -> (Vec<Value>, Vec<Value>, u64) {
     drop(peer);
     let (_, maps, _) = checks::all(&recs, &e, Flavour::Px4, 1);
     let lines = json_lines(&out);
-    checks::lines(&lines, &e, &Truth::read(rec));
+    let on_truth = checks::lines(&lines, &e, &Truth::read(rec));
+    eprintln!(
+        "{} frame sets processed, {on_truth} detections on a true obstacle checked",
+        lines.len()
+    );
     checks::sent_maps_come_from_frame_sets(&maps, &lines);
     (recs, lines, stitched(&halo.log()))
 }
@@ -233,6 +237,7 @@ fn autopilot_reboot_stops_setpoints_and_follows_the_new_boot() {
         .iter()
         .map(|r| r["t"].as_f64().unwrap())
         .collect();
+    eprintln!("reboot at {reboot:.2} s; setpoints at {sps:?}");
     // Silent from 4 s; lost after 1 s more (+ a heartbeat period of slack):
     // nothing may be commanded to an autopilot that is not there.
     let silent = (4.0 + 1.0 + 0.6)..reboot;
@@ -240,6 +245,20 @@ fn autopilot_reboot_stops_setpoints_and_follows_the_new_boot() {
         !sps.iter().any(|t| silent.contains(t)),
         "setpoints while the autopilot was rebooting: {sps:?}"
     );
+    // The new boot's time_boot_ms (from 0) is taken: setpoints resume, once
+    // a frame set has been processed after it (the planner runs per set).
+    let processed_after = checks::of_type(&recs, "OBSTACLE_DISTANCE").iter().any(|r| {
+        r["t"].as_f64().unwrap() > reboot + 0.5
+            && checks::distances(r).iter().any(|&v| v != UNKNOWN)
+    });
+    if processed_after {
+        assert!(
+            sps.iter().any(|&t| t > reboot + 0.5),
+            "no setpoints after the new boot: {sps:?}"
+        );
+    } else {
+        eprintln!("note: no frame set processed after the reboot (CPU starved)");
+    }
     // Heartbeats went on through the gap and after the new boot.
     let hbs = checks::of_type(&recs, "HEARTBEAT");
     assert!(hbs.iter().any(|h| h["t"].as_f64().unwrap() > reboot + 1.0));

@@ -29,7 +29,11 @@ fn replay_against_truth(dir: &Path, af: &Path, rec: &Path) -> Vec<serde_json::Va
         "never ACTIVE: {statuses:?}"
     );
     let lines = json_lines(&out);
-    checks::lines(&lines, &e, &Truth::read(rec));
+    let on_truth = checks::lines(&lines, &e, &Truth::read(rec));
+    eprintln!(
+        "{} frame sets processed, {on_truth} detections on a true obstacle checked",
+        lines.len()
+    );
     checks::sent_maps_come_from_frame_sets(&maps, &lines);
     lines
 }
@@ -68,8 +72,12 @@ fn clear_lines(lines: &[serde_json::Value], e: &Expect) -> Option<usize> {
 fn static_obstacles_never_clear_where_seen_and_detected() {
     let _s = serial();
     let dir = tempfile::tempdir().unwrap();
-    let af = airframe(dir.path(), "af", "", "");
-    let rec = fixture("sim-5cam.mcap");
+    // Six seconds at 10 fps: a few detector passes even on a loaded machine.
+    let af = hil_support::airframe_10fps(dir.path(), "af", "", "");
+    let rec = dir.path().join("sim-6s.mcap");
+    hil_support::recordings::rewrite(&af, &fixture("sim-5cam.mcap"), &rec, 60, |_, _| {
+        hil_support::recordings::Frame::Keep
+    });
     let truth = Truth::read(&rec);
     assert_eq!(truth.at(0).len(), 2, "sim-5cam: person and car");
     let lines = replay_against_truth(dir.path(), &af, &rec);

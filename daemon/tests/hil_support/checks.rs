@@ -235,9 +235,11 @@ pub fn all(
 
 /// `halo replay --out-json` lines, frame set by frame set: CONTRACT keys, no
 /// clear bin that no healthy camera sees, and — against ground truth — no
-/// clear bin where a ranged detection lies on a true obstacle.
-pub fn lines(lines: &[Value], e: &Expect, truth: &super::recordings::Truth) {
+/// clear bin where a ranged detection lies on a true obstacle. Returns how
+/// many detections on a true obstacle were checked (the teacher finds few).
+pub fn lines(lines: &[Value], e: &Expect, truth: &super::recordings::Truth) -> usize {
     assert!(!lines.is_empty(), "no JSON lines");
+    let mut on_truth = 0;
     for l in lines {
         let d: Vec<i64> = l["obstacle_distance_cm"]
             .as_array()
@@ -278,6 +280,7 @@ pub fn lines(lines: &[Value], e: &Expect, truth: &super::recordings::Truth) {
                     continue;
                 }
                 let mid = o.bearing_deg + (lo + hi) / 2.0;
+                on_truth += 1;
                 assert_ne!(
                     d[bin_of(mid)],
                     e.clear_cm(),
@@ -288,6 +291,7 @@ pub fn lines(lines: &[Value], e: &Expect, truth: &super::recordings::Truth) {
             }
         }
     }
+    on_truth
 }
 
 /// Every map sent is one a frame set produced (a JSON line) or all unknown

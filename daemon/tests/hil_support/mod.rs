@@ -62,8 +62,9 @@ pub fn free_udp_port() -> u16 {
 
 /// sim-5cam plus overrides. `avoidance` lines go into `[avoidance]` after a
 /// long stale-after (the CPU detector needs ~1 s a panorama) and single-hit
-/// tracks (so a reported detection shows in its sector at once); a 1024×256
-/// panorama unless `other` has one; `other` is appended as further tables.
+/// tracks (so a reported detection shows in its sector at once); `other` is
+/// appended as further tables. (A smaller panorama saves the detector little
+/// and costs it the sim-5cam person.)
 pub fn airframe(dir: &Path, name: &str, avoidance: &str, other: &str) -> PathBuf {
     let base = root().join("config/airframes/sim-5cam.toml");
     over(dir, name, &base, avoidance, other)
@@ -97,15 +98,8 @@ fn over(dir: &Path, name: &str, base: &Path, avoidance: &str, other: &str) -> Pa
             lines.push_str(&format!("{key} = {default}\n"));
         }
     }
-    // Half the shipped panorama: the CPU detector has two fifths of the tiles
-    // to run, so a loaded machine still processes frame sets while they are fresh.
-    let pano = if other.contains("[panorama]") {
-        ""
-    } else {
-        "[panorama]\nwidth = 1024\nheight = 256\n"
-    };
     let text = format!(
-        "include = [{:?}]\n[avoidance]\n{lines}{avoidance}\n{pano}{other}\n",
+        "include = [{:?}]\n[avoidance]\n{lines}{avoidance}\n{other}\n",
         base.to_str().unwrap()
     );
     let p = dir.join(format!("{name}.toml"));

@@ -170,7 +170,6 @@ pub fn vtest(dir: &Path, frames: u32) -> (std::path::PathBuf, std::path::PathBuf
         "include = [{:?}]\n[vehicle]\nname = \"vtest\"\nradius-m = 0.3\n\
          [link]\naddress = \"udpout:127.0.0.1:14540\"\n\
          [avoidance]\nstale-after-ms = 5000\nconfirm-hits = 1\n\
-         [panorama]\nwidth = 1024\nheight = 256\n\
          [[camera]]\nname = \"front\"\nsource = \"v4l2:/dev/video0\"\nwidth = 768\n\
          height = 576\nfps = 10\npixel-format = \"rgb24\"\n[camera.intrinsics]\nfx = 600.0\nfy = 600.0\n\
          cx = 384.0\ncy = 288.0\n[camera.extrinsics]\nyaw-deg = 0.0\npitch-deg = 0.0\n\
