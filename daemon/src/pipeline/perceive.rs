@@ -200,6 +200,7 @@ pub struct PerceiveStage {
 impl Stage for PerceiveStage {
     fn run(&mut self, ctx: &StageContext) -> Result<(), StageError> {
         let clock = Arc::clone(ctx.clock());
+        let delay = test_delay();
         ctx.set_ready();
         while !ctx.should_stop() {
             ctx.beat();
@@ -208,7 +209,17 @@ impl Stage for PerceiveStage {
             };
             let snapshot = self.link.as_ref().map(|l| l.vehicle());
             let status = *self.status.lock().unwrap_or_else(|p| p.into_inner());
-            let now = || clock.now_ns();
+            // Read once the detector is done; the test-only delay lands there
+            // too, without a heartbeat, as a slow detector would.
+            let now = || {
+                if let Some(d) = delay {
+                    let until = std::time::Instant::now() + d;
+                    while std::time::Instant::now() < until && !ctx.should_stop() {
+                        std::thread::sleep(Duration::from_millis(20));
+                    }
+                }
+                clock.now_ns()
+            };
             let done = self.perception.process(
                 &pano,
                 &now,
@@ -261,6 +272,23 @@ impl Stage for PerceiveStage {
         }
         Ok(())
     }
+}
+
+/// `HALO_TEST_DETECT_DELAY_MS`: extra time added to every detector pass, for
+/// the fault-injection tests (a slow or hung detector). Read once per stage
+/// start; unset (as the shipped unit leaves it) adds nothing, and a set value
+/// is logged as a warning at every stage start so it cannot go unnoticed.
+pub const TEST_DELAY_ENV: &str = "HALO_TEST_DETECT_DELAY_MS";
+
+fn test_delay() -> Option<Duration> {
+    let ms: u64 = std::env::var(TEST_DELAY_ENV).ok()?.trim().parse().ok()?;
+    if ms > 0 {
+        tracing::warn!(
+            ms,
+            "{TEST_DELAY_ENV} set: every detector pass is slowed (test only)"
+        );
+    }
+    (ms > 0).then(|| Duration::from_millis(ms))
 }
 
 fn ns_to_s(ns: u64) -> f64 {
