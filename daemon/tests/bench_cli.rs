@@ -2,35 +2,12 @@
 //! field present and sane, and the plot a valid PNG.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+use common::{halo, repo, slow_airframe};
+
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn repo(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
-}
-
-/// sim-5cam with the longest stale-after, so a loaded machine's slow detector
-/// still yields sector maps that the link sends (and bench can time).
-fn airframe(dir: &Path) -> PathBuf {
-    let p = dir.join("sim-5cam-slow.toml");
-    let base = repo("config/airframes/sim-5cam.toml");
-    std::fs::write(
-        &p,
-        format!(
-            "include = [{:?}]\n[avoidance]\nstale-after-ms = 5000\n",
-            base.to_str().unwrap()
-        ),
-    )
-    .unwrap();
-    p
-}
-
-/// The halo under test; `HALO_BIN` points at another build (a shared target
-/// directory's `debug/halo` may be another checkout's by the time tests run).
-fn halo() -> Command {
-    Command::new(std::env::var_os("HALO_BIN").unwrap_or_else(|| env!("CARGO_BIN_EXE_halo").into()))
-}
 
 fn num(v: &Value, path: &str) -> f64 {
     let mut x = v;
@@ -52,7 +29,7 @@ fn bench_json_has_every_contract_field_and_the_plot_is_a_png() {
     let out = halo()
         .arg("bench")
         .arg("--airframe")
-        .arg(airframe(dir.path()))
+        .arg(slow_airframe(dir.path()))
         .arg("--recording")
         .arg(&rec)
         .args(["--frames", "3", "--json", "--plot"])
@@ -116,7 +93,7 @@ fn bench_table_and_bad_inputs() {
     let missing = halo()
         .arg("bench")
         .arg("--airframe")
-        .arg(airframe(dir.path()))
+        .arg(slow_airframe(dir.path()))
         .arg("--recording")
         .arg(dir.path().join("none.mcap"))
         .output()
@@ -127,7 +104,7 @@ fn bench_table_and_bad_inputs() {
     let damaged = halo()
         .arg("bench")
         .arg("--airframe")
-        .arg(airframe(dir.path()))
+        .arg(slow_airframe(dir.path()))
         .arg("--recording")
         .arg(&bad)
         .output()

@@ -172,33 +172,36 @@ fn perceived_before(recs: &[serde_json::Value], t: f64) -> bool {
     seen
 }
 
-#[test]
-fn px4_peer_outside_offboard_gets_no_setpoints() {
-    let _s = serial();
+/// A 1 m/s cruise with `avoidance.offboard` on or off against a peer that
+/// follows `modes`; returns (HEARTBEAT states, records, setpoints checked).
+fn offboard_run(
+    offboard: bool,
+    flavour: Flavour,
+    modes: &str,
+) -> (Vec<i64>, Vec<serde_json::Value>, usize) {
     let dir = tempfile::tempdir().unwrap();
     let af = hil_support::airframe_10fps(
         dir.path(),
         "af",
-        "offboard = true\ncruise-velocity-mps = [1.0, 0.0, 0.0]",
+        &format!("offboard = {offboard}\ncruise-velocity-mps = [1.0, 0.0, 0.0]"),
         "",
     );
-    let (e, recs) = run_with_peer(dir.path(), &af, Flavour::Px4, "POSCTL:0");
-    let (_, _, sp) = checks::all(&recs, &e, Flavour::Px4, 7);
+    let (e, recs) = run_with_peer(dir.path(), &af, flavour, modes);
+    let (statuses, _, sp) = checks::all(&recs, &e, flavour, 7);
+    (statuses, recs, sp)
+}
+
+#[test]
+fn px4_peer_outside_offboard_gets_no_setpoints() {
+    let _s = serial();
+    let (_, _, sp) = offboard_run(true, Flavour::Px4, "POSCTL:0");
     assert_eq!(sp, 0);
 }
 
 #[test]
 fn px4_offboard_on_then_off_streams_gated_setpoints_only_while_on() {
     let _s = serial();
-    let dir = tempfile::tempdir().unwrap();
-    let af = hil_support::airframe_10fps(
-        dir.path(),
-        "af",
-        "offboard = true\ncruise-velocity-mps = [1.0, 0.0, 0.0]",
-        "",
-    );
-    let (e, recs) = run_with_peer(dir.path(), &af, Flavour::Px4, "OFFBOARD:0,POSCTL:8");
-    let (_, _, sp) = checks::all(&recs, &e, Flavour::Px4, 7);
+    let (_, recs, sp) = offboard_run(true, Flavour::Px4, "OFFBOARD:0,POSCTL:8");
     if perceived_before(&recs, 8.0) {
         assert!(sp > 0, "no setpoints in OFFBOARD");
     }
@@ -207,15 +210,7 @@ fn px4_offboard_on_then_off_streams_gated_setpoints_only_while_on() {
 #[test]
 fn ardupilot_guided_gets_gated_setpoints() {
     let _s = serial();
-    let dir = tempfile::tempdir().unwrap();
-    let af = hil_support::airframe_10fps(
-        dir.path(),
-        "af",
-        "offboard = true\ncruise-velocity-mps = [1.0, 0.0, 0.0]",
-        "",
-    );
-    let (e, recs) = run_with_peer(dir.path(), &af, Flavour::ArduPilot, "GUIDED:0,LOITER:8");
-    let (_, _, sp) = checks::all(&recs, &e, Flavour::ArduPilot, 7);
+    let (_, recs, sp) = offboard_run(true, Flavour::ArduPilot, "GUIDED:0,LOITER:8");
     if perceived_before(&recs, 8.0) {
         assert!(sp > 0, "no setpoints in GUIDED");
     }
@@ -224,15 +219,7 @@ fn ardupilot_guided_gets_gated_setpoints() {
 #[test]
 fn offboard_off_sends_no_setpoints_even_in_offboard_mode() {
     let _s = serial();
-    let dir = tempfile::tempdir().unwrap();
-    let af = hil_support::airframe_10fps(
-        dir.path(),
-        "af",
-        "offboard = false\ncruise-velocity-mps = [1.0, 0.0, 0.0]",
-        "",
-    );
-    let (e, recs) = run_with_peer(dir.path(), &af, Flavour::Px4, "OFFBOARD:0");
-    let (statuses, _, sp) = checks::all(&recs, &e, Flavour::Px4, 7);
+    let (statuses, _, sp) = offboard_run(false, Flavour::Px4, "OFFBOARD:0");
     assert_eq!(sp, 0);
     assert!(statuses.contains(&MAV_STATE_ACTIVE), "{statuses:?}");
 }

@@ -2,18 +2,13 @@
 //! stitch → detect → avoid → link / JSON lines.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+use common::{halo, repo, slow_airframe};
+
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn repo(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
-}
-
-fn halo() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_halo"))
-}
 
 /// A 5-camera 640×480 test-pattern recording (no obstacles) of `frames` sets.
 fn recording(dir: &Path, frames: u32) -> PathBuf {
@@ -25,22 +20,6 @@ fn recording(dir: &Path, frames: u32) -> PathBuf {
 
 /// The pipeline tests load both cores; run them one at a time.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// sim-5cam with the longest allowed stale-after, so a loaded machine's slow
-/// detector does not turn the ring unknown before it is checked.
-fn airframe(dir: &Path) -> PathBuf {
-    let p = dir.join("sim-5cam-slow.toml");
-    let base = repo("config/airframes/sim-5cam.toml");
-    std::fs::write(
-        &p,
-        format!(
-            "include = [{:?}]\n[avoidance]\nstale-after-ms = 5000\n",
-            base.to_str().unwrap()
-        ),
-    )
-    .unwrap();
-    p
-}
 
 const CLEAR_CM: i64 = 2001; // avoidance.max-distance-m = 20 m, + 1 cm
 const UNKNOWN_CM: i64 = 65535;
@@ -55,7 +34,7 @@ fn replay_writes_one_contract_line_per_processed_frame_set() {
         .arg("replay")
         .arg(&rec)
         .arg("--airframe")
-        .arg(airframe(dir.path()))
+        .arg(slow_airframe(dir.path()))
         .args(["--speed", "1.0", "--out-json"])
         .arg(&out)
         .output()
@@ -170,7 +149,7 @@ fn run_on_a_recording_sends_clear_then_unknown_when_the_frames_stop() {
     let port = sock.local_addr().unwrap().port();
     let mut child = halo()
         .args(["run", "--airframe"])
-        .arg(airframe(dir.path()))
+        .arg(slow_airframe(dir.path()))
         .arg("--replay")
         .arg(&rec)
         .arg("--link")

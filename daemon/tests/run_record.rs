@@ -4,36 +4,14 @@
 //! halo's reader and with the Python `mcap` package.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+use common::{halo, repo, slow_airframe};
+
 use halo_hal::recording::{FrameSetReader, ReadMode, RecordingReader};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn repo(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
-}
-
-/// The binary under test; `HALO_BIN` names another build of it (a target
-/// directory shared between checkouts may hold someone else's).
-fn halo() -> Command {
-    Command::new(std::env::var_os("HALO_BIN").unwrap_or_else(|| env!("CARGO_BIN_EXE_halo").into()))
-}
-
-/// sim-5cam with the longest stale-after, so a loaded machine still records ACTIVE sets.
-fn airframe(dir: &Path) -> PathBuf {
-    let p = dir.join("sim-5cam-slow.toml");
-    let base = repo("config/airframes/sim-5cam.toml");
-    std::fs::write(
-        &p,
-        format!(
-            "include = [{:?}]\n[avoidance]\nstale-after-ms = 5000\n",
-            base.to_str().unwrap()
-        ),
-    )
-    .unwrap();
-    p
-}
 
 fn python() -> PathBuf {
     let p = std::env::var_os("HALO_PYTHON")
@@ -76,7 +54,7 @@ fn sigterm_mid_run_leaves_a_valid_recording() {
     let log = dir.path().join("stderr.log");
     let mut child = halo()
         .args(["run", "--airframe"])
-        .arg(airframe(dir.path()))
+        .arg(slow_airframe(dir.path()))
         .arg("--replay")
         .arg(&rec)
         .arg("--link")
@@ -168,7 +146,7 @@ fn an_unwritable_record_path_fails_before_anything_runs() {
     let dir = tempfile::tempdir().unwrap();
     let out = halo()
         .args(["run", "--airframe"])
-        .arg(airframe(dir.path()))
+        .arg(slow_airframe(dir.path()))
         .arg("--record")
         .arg(dir.path().join("no/such/dir/out.mcap"))
         .output()

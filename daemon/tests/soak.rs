@@ -8,21 +8,14 @@
 //! (default 3600). See README "Performance".
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+use common::{halo, slow_airframe};
+
 use std::net::UdpSocket;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-fn repo(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
-}
-
-/// `HALO_BIN` points at another build of halo (see tests/bench_cli.rs).
-fn halo() -> Command {
-    Command::new(std::env::var_os("HALO_BIN").unwrap_or_else(|| env!("CARGO_BIN_EXE_halo").into()))
-}
 
 fn soak_seconds(default: u64, cap: u64) -> u64 {
     std::env::var("HALO_SOAK_S")
@@ -30,20 +23,6 @@ fn soak_seconds(default: u64, cap: u64) -> u64 {
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
         .clamp(20, cap)
-}
-
-fn airframe(dir: &Path) -> PathBuf {
-    let p = dir.join("sim-5cam-soak.toml");
-    let base = repo("config/airframes/sim-5cam.toml");
-    std::fs::write(
-        &p,
-        format!(
-            "include = [{:?}]\n[avoidance]\nstale-after-ms = 5000\n",
-            base.to_str().unwrap()
-        ),
-    )
-    .unwrap();
-    p
 }
 
 /// `/proc/PID/status` VmRSS in KiB and the number of entries of `/proc/PID/fd`.
@@ -128,7 +107,7 @@ fn soak(seconds: u64) {
     let child = halo()
         .arg("run")
         .arg("--airframe")
-        .arg(airframe(dir.path()))
+        .arg(slow_airframe(dir.path()))
         .arg("--replay")
         .arg(&rec)
         .arg("--replay-loop")

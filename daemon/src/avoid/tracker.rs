@@ -23,6 +23,12 @@ pub struct TrackerParams {
     pub init_velocity_sigma: f64,
     /// Bearing measurement noise, degrees.
     pub bearing_sigma_deg: f64,
+    /// Share of a detection's frame-to-frame constant range error (the
+    /// object's real height against the nominal one, ...) the filter still
+    /// counts as noise: 0 believes every range change (quick closing speeds,
+    /// jumpy on static obstacles), 1 takes it all as noise (smooth, slow to
+    /// learn that something approaches).
+    pub bias_as_noise: f32,
     /// Weight of a new width measurement in the smoothed width.
     pub width_alpha: f32,
     /// Vehicle state older than this is not used.
@@ -50,6 +56,7 @@ impl Default for TrackerParams {
             accel_sigma: 1.0,
             init_velocity_sigma: 3.0,
             bearing_sigma_deg: 1.0,
+            bias_as_noise: 0.5,
             width_alpha: 0.5,
             max_state_age_s: 0.5,
             min_closing_mps: 0.1,
@@ -235,13 +242,18 @@ impl Tracker {
         stats
     }
 
-    /// Position and covariance of a detection. The filter takes only the
-    /// frame-to-frame noise (`gate == false`); gating allows the whole error,
-    /// so a class flip that changes the nominal height does not split a track.
+    /// Position and covariance of a detection. The filter takes the
+    /// frame-to-frame noise and part of the constant error (`gate == false`,
+    /// see [`TrackerParams::bias_as_noise`]); gating allows the whole error.
     fn measurement(&self, d: &RangedDetection, gate: bool) -> ([f64; 2], M2) {
         let r = f64::from(d.range_m);
         let b = f64::from(d.bearing_deg).to_radians();
-        let sigma = if gate { d.sigma_m } else { d.noise_sigma_m };
+        let sigma = if gate {
+            d.sigma_m
+        } else {
+            d.noise_sigma_m
+                .hypot(self.params.bias_as_noise * bias_sigma(d))
+        };
         let cov = polar_cov(
             r,
             b,

@@ -126,26 +126,15 @@ pub fn main(args: BenchArgs) -> u8 {
         .link
         .clone()
         .or_else(|| sink.as_ref().map(|s| s.addr.clone()));
-    let cfg = match super::run::load(&args.airframe, link.as_deref()) {
-        Ok(c) => c,
-        Err(errors) => {
-            for e in &errors.0 {
-                eprintln!("{e}");
-            }
-            return exit::CONFIG;
-        }
-    };
-    if let Err(e) = halo_hal::recording::FrameSetReader::open(
+    let cfg = match super::run::load_for_recording(
+        "bench",
+        &args.airframe,
+        link.as_deref(),
         &args.recording,
-        halo_hal::recording::ReadMode::Strict,
     ) {
-        eprintln!("halo bench: {}: {e}", args.recording.display());
-        return if e.is_damage() {
-            exit::DATA
-        } else {
-            exit::USAGE
-        };
-    }
+        Ok(c) => c,
+        Err(code) => return code,
+    };
     // The series is sized up front: the frame path only fills it.
     let capacity = usize::try_from(args.frames.unwrap_or(10_000).min(100_000)).unwrap_or(10_000);
     let tracer = match Tracer::new(capacity + 16) {

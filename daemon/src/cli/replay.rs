@@ -43,26 +43,15 @@ pub fn main(args: ReplayArgs) -> u8 {
             }
         },
     };
-    let cfg = match super::run::load(&args.airframe, args.link.as_deref()) {
-        Ok(c) => c,
-        Err(errors) => {
-            for e in &errors.0 {
-                eprintln!("{e}");
-            }
-            return exit::CONFIG;
-        }
-    };
-    if let Err(e) = halo_hal::recording::FrameSetReader::open(
+    let cfg = match super::run::load_for_recording(
+        "replay",
+        &args.airframe,
+        args.link.as_deref(),
         &args.recording,
-        halo_hal::recording::ReadMode::Strict,
     ) {
-        eprintln!("halo replay: {}: {e}", args.recording.display());
-        return if e.is_damage() {
-            exit::DATA
-        } else {
-            exit::USAGE
-        };
-    }
+        Ok(c) => c,
+        Err(code) => return code,
+    };
     let json = match &args.out_json {
         None => None,
         Some(p) => match std::fs::File::create(p) {

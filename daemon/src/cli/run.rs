@@ -50,6 +50,33 @@ pub(super) fn load(airframe: &Path, link: Option<&str>) -> Result<Airframe, Conf
 }
 
 /// `recording.enabled` without `--record`: a new file per run in `recording.dir`.
+/// [`load`] for a tool that runs on a recording: prints what is wrong and
+/// returns the exit code (78 config; 65 damaged recording, 64 unreadable).
+pub(super) fn load_for_recording(
+    command: &str,
+    airframe: &Path,
+    link: Option<&str>,
+    recording: &Path,
+) -> Result<Airframe, u8> {
+    let cfg = load(airframe, link).map_err(|errors| {
+        for e in &errors.0 {
+            eprintln!("{e}");
+        }
+        exit::CONFIG
+    })?;
+    if let Err(e) =
+        halo_hal::recording::FrameSetReader::open(recording, halo_hal::recording::ReadMode::Strict)
+    {
+        eprintln!("halo {command}: {}: {e}", recording.display());
+        return Err(if e.is_damage() {
+            exit::DATA
+        } else {
+            exit::USAGE
+        });
+    }
+    Ok(cfg)
+}
+
 fn default_record_path(cfg: &Airframe) -> PathBuf {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)

@@ -1,0 +1,32 @@
+//! What the tests that run the `halo` binary on recordings share.
+#![allow(clippy::unwrap_used, dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// A path in the repository.
+pub fn repo(p: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
+}
+
+/// The halo under test; `HALO_BIN` points at another build (a shared target
+/// directory's `debug/halo` may be another checkout's by the time tests run).
+pub fn halo() -> Command {
+    Command::new(std::env::var_os("HALO_BIN").unwrap_or_else(|| env!("CARGO_BIN_EXE_halo").into()))
+}
+
+/// sim-5cam with the longest allowed stale-after (written into `dir`), so a
+/// loaded machine's slow CPU detector still yields fresh sector maps.
+pub fn slow_airframe(dir: &Path) -> PathBuf {
+    let p = dir.join("sim-5cam-slow.toml");
+    let base = repo("config/airframes/sim-5cam.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "include = [{:?}]\n[avoidance]\nstale-after-ms = 5000\n",
+            base.to_str().unwrap()
+        ),
+    )
+    .unwrap();
+    p
+}
