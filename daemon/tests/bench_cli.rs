@@ -3,11 +3,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
-use common::{halo, repo, slow_airframe};
+use common::{halo, slow_airframe};
 
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn num(v: &Value, path: &str) -> f64 {
     let mut x = v;
