@@ -127,3 +127,32 @@ fn bench_table_and_bad_inputs() {
         .unwrap();
     assert_eq!(zero.status.code(), Some(64));
 }
+
+/// The shipped recording, replayed through iceoryx2 into the stitcher: after
+/// the warm-up neither the capture threads nor the stitch thread touch the
+/// heap (frame arenas serve the JPEG decoder and iceoryx2's loans).
+#[test]
+fn shipped_recording_reaches_the_stitcher_without_heap_allocation() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = common::repo("tests/fixtures/recordings/sim-5cam.mcap");
+    assert!(
+        rec.is_file(),
+        "{} missing: run tests/fixtures/recordings/make-recordings",
+        rec.display()
+    );
+    let out = halo()
+        .arg("bench")
+        .arg("--airframe")
+        .arg(slow_airframe(dir.path()))
+        .arg("--recording")
+        .arg(&rec)
+        .args(["--frames", "5", "--json"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let j: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let a = &j["stage_allocs"];
+    assert_eq!(a["capture_per_frame"].as_f64(), Some(0.0), "{j}");
+    assert_eq!(a["stitch_per_set"].as_f64(), Some(0.0), "{j}");
+}

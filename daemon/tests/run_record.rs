@@ -134,6 +134,8 @@ fn sigterm_mid_run_leaves_a_valid_recording() {
         v["schemas"]["/camera/0/image"][0],
         "foxglove.CompressedImage"
     );
+    assert_eq!(v["foxglove"]["schema_matches"], true, "{}", v["foxglove"]);
+    assert!(v["foxglove"]["decoded"].as_u64().unwrap() >= 1);
     assert!(v["metadata"]["airframe"]
         .as_array()
         .unwrap()

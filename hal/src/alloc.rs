@@ -70,6 +70,18 @@ thread_local! {
     // Const-initialised and without a destructor: safe to touch from inside
     // the allocator (no lazy registration, which would allocate).
     static ACTIVE: Cell<usize> = const { Cell::new(NONE) };
+    static THREAD_SYSTEM: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count_system() {
+    SYSTEM_ALLOCS.fetch_add(1, Ordering::Relaxed);
+    let _ = THREAD_SYSTEM.try_with(|c| c.set(c.get() + 1));
+}
+
+/// Calls this thread has made to the system allocator (alloc and realloc):
+/// a stage compares it around its per-frame work.
+pub fn thread_system_allocs() -> u64 {
+    THREAD_SYSTEM.try_with(Cell::get).unwrap_or(0)
 }
 
 fn active() -> Option<&'static Slot> {
@@ -118,7 +130,7 @@ unsafe impl GlobalAlloc for HaloAlloc {
             }
             ARENA_FALLBACKS.fetch_add(1, Ordering::Relaxed);
         }
-        SYSTEM_ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count_system();
         // SAFETY: same contract as ours.
         unsafe { System.alloc(l) }
     }
@@ -146,7 +158,7 @@ unsafe impl GlobalAlloc for HaloAlloc {
             }
             return q;
         }
-        SYSTEM_ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count_system();
         // SAFETY: not arena memory, so the system allocator's.
         unsafe { System.realloc(p, l, new_size) }
     }

@@ -67,6 +67,10 @@ fn python_reads_our_recording() {
         .contains(&"vehicle".into()));
     let imgs = v["images"].as_array().unwrap();
     assert_eq!(imgs.len(), 10);
+    // Foxglove's own message class reads every image the same, and our
+    // embedded schema has exactly its fields.
+    assert_eq!(v["foxglove"]["decoded"], 10);
+    assert_eq!(v["foxglove"]["schema_matches"], true);
     for img in imgs {
         assert_eq!(img["format"], "jpeg");
         assert_eq!(img["jpeg_soi"], "ffd8");

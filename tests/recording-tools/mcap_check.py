@@ -1,7 +1,9 @@
 """Cross-checks halo recordings with the Python `mcap` package.
 
   read FILE          print a JSON summary of a halo recording (decoding the
-                     camera images through the protobuf schema stored in it)
+                     camera images through the protobuf schema stored in it,
+                     and again with Foxglove's own published message class,
+                     as Foxglove reads them)
   write OUT JPEG DESC N [zstd]
                      write an MCAP the way a third-party tool would: chunked,
                      N frames of camera 0 carrying the bytes of JPEG, using the
@@ -14,15 +16,25 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 
+def same_fields(ours, theirs):
+    """Field names, numbers and types of two message descriptors agree."""
+    def fields(d):
+        return sorted((f.name, f.number, f.type, f.message_type.full_name
+                       if f.message_type else "") for f in d.fields)
+    return fields(ours) == fields(theirs)
+
+
 def read(path):
     from mcap.decoder import DecoderFactory as Base
     from mcap_protobuf.decoder import DecoderFactory
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage as Foxglove
 
     class JsonDecoderFactory(Base):
         def decoder_for(self, message_encoding, schema):
             return json.loads if message_encoding == "json" else None
 
-    out = {"topics": {}, "schemas": {}, "metadata": {}, "images": []}
+    out = {"topics": {}, "schemas": {}, "metadata": {}, "images": [],
+           "foxglove": {"decoded": 0, "schema_matches": True}}
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory(), JsonDecoderFactory()])
         for m in reader.iter_metadata():
@@ -31,6 +43,14 @@ def read(path):
             out["topics"][channel.topic] = out["topics"].get(channel.topic, 0) + 1
             out["schemas"][channel.topic] = [schema.name, schema.encoding, channel.message_encoding]
             if schema.name == "foxglove.CompressedImage":
+                fox = Foxglove.FromString(message.data)
+                fg = out["foxglove"]
+                fg["schema_matches"] &= same_fields(decoded.DESCRIPTOR, Foxglove.DESCRIPTOR)
+                fg["schema_matches"] &= (fox.data == decoded.data and fox.format == decoded.format
+                                         and fox.frame_id == decoded.frame_id
+                                         and fox.timestamp.seconds == decoded.timestamp.seconds
+                                         and fox.timestamp.nanos == decoded.timestamp.nanos)
+                fg["decoded"] += 1
                 out["images"].append({
                     "topic": channel.topic,
                     "sequence": message.sequence,

@@ -28,6 +28,11 @@ pub struct Report {
     /// The same allocations per stitched frame set (capture and stitch run
     /// at camera rate; the detector takes only the newest panorama).
     pub allocs_per_stitched_set: Option<f64>,
+    /// Heap allocations of the capture threads per camera frame, and of the
+    /// stitch thread per frame set (each thread counted on its own, after a
+    /// warm-up): the replay → iceoryx2 → stitch path.
+    pub capture_allocs_per_frame: Option<f64>,
+    pub stitch_allocs_per_set: Option<f64>,
     /// Frame sets the stitcher completed (the detector takes the newest).
     pub frame_sets_stitched: u64,
     pub warmup_frames: u64,
@@ -79,6 +84,10 @@ impl Report {
             "allocs_per_frame": opt(self.allocs_per_frame),
             "peak_rss_mb": opt(self.peak_rss_mb),
             "allocs_per_stitched_set": opt(self.allocs_per_stitched_set),
+            "stage_allocs": {
+                "capture_per_frame": opt(self.capture_allocs_per_frame),
+                "stitch_per_set": opt(self.stitch_allocs_per_set),
+            },
             "bounding_stage": self.bounding().name(),
             "latency_samples": e2e.count,
             "stale_sends": self.stale_sends,

@@ -284,6 +284,8 @@ fn report(
         stale_sends: tracer.stale_sends(),
         cameras_ok: counters.cameras_ok.load(Ordering::Relaxed).count_ones(),
         cameras,
+        capture_allocs_per_frame: counters.capture_allocs.per_frame(),
+        stitch_allocs_per_set: counters.stitch_allocs.per_frame(),
         ..Report::default()
     };
     if let (Some(a), Some(b)) = (from, end) {

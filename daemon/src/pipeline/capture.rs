@@ -114,9 +114,13 @@ impl Stage for CaptureStage {
         let mut publisher = bus.publisher(self.camera, len).map_err(device)?;
         ctx.set_ready();
         let mut bad_frames = 0u64;
+        let mut allocs = super::tally::ThreadTally::start();
         while !ctx.should_stop() {
             match publisher.publish_from(cam.as_mut()) {
-                Ok(_) => ctx.beat(),
+                Ok(_) => {
+                    ctx.beat();
+                    allocs.frame(&self.counters.capture_allocs);
+                }
                 // One undecodable frame is one frame missing, not a dead camera:
                 // failing would restart the source and (replaying) meet the same
                 // frame again. A camera that only sends bad frames ages out of
@@ -143,6 +147,7 @@ impl Stage for CaptureStage {
                             None => return Ok(()),
                         };
                         cam = open(&self.source, start_ns).map_err(device)?;
+                        allocs.restart();
                     }
                     CamKind::Timeout | CamKind::Overrun => ctx.beat(),
                     _ => return Err(device(e)),

@@ -10,6 +10,7 @@ pub use perceive::to_avoid;
 mod record;
 pub mod slot;
 mod stitching;
+pub mod tally;
 mod vehicle;
 
 use crate::detect::Detector;
@@ -54,6 +55,10 @@ pub struct Counters {
     pub replay_start_ns: AtomicU64,
     /// Looped replay: (pass, clock time its first frame maps to).
     pub replay_pass: Mutex<(u64, u64)>,
+    /// Heap allocations per frame of the capture threads (all cameras).
+    pub capture_allocs: tally::AllocTally,
+    /// Heap allocations per stitched frame set of the stitch thread.
+    pub stitch_allocs: tally::AllocTally,
 }
 
 /// Where `halo replay --out-json` lines go.

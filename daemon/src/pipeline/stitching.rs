@@ -46,6 +46,7 @@ impl Stage for StitchStage {
         let mut asm: FrameSetAssembler<Frame> =
             FrameSetAssembler::new(n, fps, lost_ns).map_err(|e| err(StageErrorKind::Setup)(&e))?;
         let mut seq = 0u64;
+        let mut allocs = super::tally::ThreadTally::start();
         self.counters.stitch_ready.store(true, Ordering::Release);
         ctx.set_ready();
         while !ctx.should_stop() {
@@ -104,6 +105,7 @@ impl Stage for StitchStage {
                     self.counters.frame_sets.fetch_add(1, Ordering::Relaxed);
                     self.counters.last_set_ns.store(stamp, Ordering::Relaxed);
                     self.slot.publish(out);
+                    allocs.frame(&self.counters.stitch_allocs);
                 }
                 Err(e) => {
                     self.slot.give_back(out);

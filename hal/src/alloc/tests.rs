@@ -81,3 +81,19 @@ fn dropping_an_arena_with_live_memory_keeps_that_memory() {
     assert!(v.iter().all(|&b| b == 9));
     drop(v); // recognised by address, not handed to the system allocator
 }
+
+#[test]
+fn each_thread_counts_its_own_system_allocations() {
+    std::thread::spawn(|| {
+        let before = thread_system_allocs();
+        let v: Vec<u8> = Vec::with_capacity(1000);
+        assert_eq!(thread_system_allocs(), before + 1);
+        let mut a = FrameArena::new(1 << 12).unwrap();
+        let n = thread_system_allocs();
+        a.scope(|| drop(std::hint::black_box(vec![1u8; 100])));
+        assert_eq!(thread_system_allocs(), n, "arena allocations are not heap");
+        drop(v);
+    })
+    .join()
+    .unwrap();
+}
