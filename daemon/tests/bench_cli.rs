@@ -16,6 +16,29 @@ fn num(v: &Value, path: &str) -> f64 {
         .unwrap_or_else(|| panic!("{path} is not a number in {v}"))
 }
 
+/// `halo bench --json` for `frames` frame sets of `rec` on the slow airframe.
+fn bench_json(
+    dir: &std::path::Path,
+    rec: &std::path::Path,
+    frames: u32,
+    extra: &[&std::ffi::OsStr],
+) -> Value {
+    let out = halo()
+        .arg("bench")
+        .arg("--airframe")
+        .arg(slow_airframe(dir))
+        .arg("--recording")
+        .arg(rec)
+        .args(["--frames", &frames.to_string(), "--json"])
+        .args(extra)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout:?}\n{stderr}"))
+}
+
 #[test]
 fn bench_json_has_every_contract_field_and_the_plot_is_a_png() {
     let dir = tempfile::tempdir().unwrap();
@@ -24,21 +47,8 @@ fn bench_json_has_every_contract_field_and_the_plot_is_a_png() {
     halo_hal::recording::synth::write_pattern(&rec, 5, 40, (640, 480), 10.0, 1_000_000_000)
         .unwrap();
     let png_path = dir.path().join("bench.png");
-    let out = halo()
-        .arg("bench")
-        .arg("--airframe")
-        .arg(slow_airframe(dir.path()))
-        .arg("--recording")
-        .arg(&rec)
-        .args(["--frames", "3", "--json", "--plot"])
-        .arg(&png_path)
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(0), "{stderr}");
-    let stdout = String::from_utf8(out.stdout).unwrap();
-    let j: Value =
-        serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout:?}\n{stderr}"));
+    let plot = ["--plot".as_ref(), png_path.as_os_str()];
+    let j = bench_json(dir.path(), &rec, 3, &plot);
 
     let frames = j["frames"].as_u64().expect("frames");
     assert!((1..=40).contains(&frames), "{j}");
@@ -140,18 +150,7 @@ fn shipped_recording_reaches_the_stitcher_without_heap_allocation() {
         "{} missing: run tests/fixtures/recordings/make-recordings",
         rec.display()
     );
-    let out = halo()
-        .arg("bench")
-        .arg("--airframe")
-        .arg(slow_airframe(dir.path()))
-        .arg("--recording")
-        .arg(&rec)
-        .args(["--frames", "5", "--json"])
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(0), "{stderr}");
-    let j: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let j = bench_json(dir.path(), &rec, 5, &[]);
     let a = &j["stage_allocs"];
     assert_eq!(a["capture_per_frame"].as_f64(), Some(0.0), "{j}");
     assert_eq!(a["stitch_per_set"].as_f64(), Some(0.0), "{j}");
