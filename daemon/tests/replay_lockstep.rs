@@ -216,3 +216,47 @@ fn stream_links_are_refused_in_lockstep() {
     assert_eq!(out.status.code(), Some(64));
     assert!(String::from_utf8_lossy(&out.stderr).contains("lockstep"));
 }
+
+/// A truncated recording: refused with exit 65 and the byte offset of the
+/// damage; with `--salvage` the frame sets before the damage are replayed.
+#[test]
+fn a_truncated_recording_is_refused_or_salvaged_up_to_the_damage() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("whole.mcap");
+    let sets = 8;
+    halo_hal::recording::synth::write_pattern(&rec, 5, sets, (640, 480), 30.0, 1_000_000_000)
+        .unwrap();
+    let bytes = std::fs::read(&rec).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let run = |salvage: bool| {
+        let json = dir.path().join(format!("salvage-{salvage}.jsonl"));
+        let mut c = halo();
+        c.arg("replay")
+            .arg(&cut)
+            .arg("--airframe")
+            .arg(repo().join("config/airframes/sim-5cam.toml"))
+            .args(["--speed", "max", "--out-json"])
+            .arg(&json);
+        if salvage {
+            c.arg("--salvage");
+        }
+        let out = c.output().unwrap();
+        let lines = std::fs::read_to_string(&json).map_or(0, |t| t.lines().count());
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+            lines,
+        )
+    };
+    let (code, stderr, _) = run(false);
+    assert_eq!(code, Some(65), "{stderr}");
+    assert!(stderr.contains("at byte"), "no byte offset: {stderr}");
+    let (code, stderr, lines) = run(true);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(stderr.contains("--salvage"), "{stderr}");
+    assert!(
+        (1..sets as usize).contains(&lines),
+        "{lines} of {sets} frame sets replayed: {stderr}"
+    );
+}

@@ -131,6 +131,7 @@ pub fn main(args: BenchArgs) -> u8 {
         &args.airframe,
         link.as_deref(),
         &args.recording,
+        false,
     ) {
         Ok(c) => c,
         Err(code) => return code,
@@ -237,6 +238,7 @@ async fn run(
             record: None,
             tracer: Some(Arc::clone(tracer)),
             replay_loop: args.frames.is_some(),
+            salvage: false,
         })),
         reload: None,
     };

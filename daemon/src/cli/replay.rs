@@ -9,6 +9,7 @@ use crate::pipeline::{Counters, Daemon, JsonSink, Options};
 use crate::run::Platform;
 use crate::shutdown::shutdown_pair;
 use halo_hal::clock::MonotonicClock;
+use halo_hal::recording::ReadMode;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -30,6 +31,10 @@ pub struct ReplayArgs {
     /// One JSON line per processed frame set (CONTRACT).
     #[arg(long)]
     pub out_json: Option<PathBuf>,
+    /// A damaged recording: replay what comes before the damage instead of
+    /// refusing it (exit 65).
+    #[arg(long)]
+    pub salvage: bool,
 }
 
 pub fn main(args: ReplayArgs) -> u8 {
@@ -48,6 +53,7 @@ pub fn main(args: ReplayArgs) -> u8 {
         &args.airframe,
         args.link.as_deref(),
         &args.recording,
+        args.salvage,
     ) {
         Ok(c) => c,
         Err(code) => return code,
@@ -104,6 +110,7 @@ pub fn main(args: ReplayArgs) -> u8 {
                 record: None,
                 tracer: None,
                 replay_loop: false,
+                salvage: args.salvage,
             })),
             reload: None,
         };
@@ -131,7 +138,12 @@ pub fn main(args: ReplayArgs) -> u8 {
 fn lockstep(cfg: &halo_config::Airframe, args: &ReplayArgs, json: Option<&JsonSink>) -> u8 {
     use crate::pipeline::LockstepError as E;
     use halo_hal::link::LockstepError as L;
-    match crate::pipeline::lockstep(cfg, &args.recording, json, args.link.is_some()) {
+    let mode = if args.salvage {
+        ReadMode::Salvage
+    } else {
+        ReadMode::Strict
+    };
+    match crate::pipeline::lockstep(cfg, &args.recording, mode, json, args.link.is_some()) {
         Ok(r) => {
             eprintln!(
                 "replayed in lockstep: {} frame sets, {} MAVLink frames",

@@ -52,21 +52,32 @@ pub(super) fn load(airframe: &Path, link: Option<&str>) -> Result<Airframe, Conf
 /// `recording.enabled` without `--record`: a new file per run in `recording.dir`.
 /// [`load`] for a tool that runs on a recording: prints what is wrong and
 /// returns the exit code (78 config; 65 damaged recording, 64 unreadable).
+/// With `salvage`, damage after the file's start is reported (with its byte
+/// offset) and accepted: the tool then reads up to it.
 pub(super) fn load_for_recording(
     command: &str,
     airframe: &Path,
     link: Option<&str>,
     recording: &Path,
+    salvage: bool,
 ) -> Result<Airframe, u8> {
+    use halo_hal::recording::{FrameSetReader, ReadMode};
     let cfg = load(airframe, link).map_err(|errors| {
         for e in &errors.0 {
             eprintln!("{e}");
         }
         exit::CONFIG
     })?;
-    if let Err(e) =
-        halo_hal::recording::FrameSetReader::open(recording, halo_hal::recording::ReadMode::Strict)
-    {
+    if let Err(e) = FrameSetReader::open(recording, ReadMode::Strict) {
+        let readable =
+            salvage && e.is_damage() && FrameSetReader::open(recording, ReadMode::Salvage).is_ok();
+        if readable {
+            eprintln!(
+                "halo {command}: {}: {e}; --salvage: replaying what comes before the damage",
+                recording.display()
+            );
+            return Ok(cfg);
+        }
         eprintln!("halo {command}: {}: {e}", recording.display());
         return Err(if e.is_damage() {
             exit::DATA
@@ -195,6 +206,7 @@ async fn serve(
             replay: args.replay.clone(),
             record,
             replay_loop: args.replay_loop,
+            salvage: false,
             ..crate::pipeline::Options::default()
         })),
         reload: Some(Reload {

@@ -83,6 +83,7 @@ fn planes(cfg: &Airframe) -> Vec<Plane> {
 pub fn lockstep(
     cfg: &Airframe,
     recording: &Path,
+    mode: ReadMode,
     json: Option<&JsonSink>,
     link: bool,
 ) -> Result<LockstepReport, LockstepError> {
@@ -99,7 +100,7 @@ pub fn lockstep(
     } else {
         None
     };
-    let mut reader = FrameSetReader::open(recording, ReadMode::Strict)?;
+    let mut reader = FrameSetReader::open(recording, mode)?;
     let names: Vec<String> = cfg.cameras.iter().map(|c| c.name.clone()).collect();
     let mut planes = planes(&cfg);
     let mut pano = PanoFrame::new(cfg.panorama.width, cfg.panorama.height);

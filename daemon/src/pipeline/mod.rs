@@ -103,6 +103,8 @@ pub struct Options {
     pub record: Option<Arc<RecordTap>>,
     /// Replay the recording over and over (`halo run --replay-loop`).
     pub replay_loop: bool,
+    /// Replay a damaged recording up to the damage (`halo replay --salvage`).
+    pub salvage: bool,
     /// Latency tracing shared with the caller (`halo bench` reads it).
     pub tracer: Option<Arc<Tracer>>,
 }
@@ -158,7 +160,11 @@ fn sources(
                 index: i,
                 opts: ReplayOptions {
                     pacing: pacing.clone(),
-                    mode: ReadMode::Strict,
+                    mode: if opts.salvage {
+                        ReadMode::Salvage
+                    } else {
+                        ReadMode::Strict
+                    },
                     pixel_format: if c.pixel_format == halo_config::PixelFormat::Grey {
                         halo_config::PixelFormat::Grey
                     } else {
