@@ -147,11 +147,7 @@ pub fn main(args: BenchArgs) -> u8 {
     };
     let counters = Arc::new(Counters::default());
     let marks = Arc::new(Mutex::new(Marks::default()));
-    let Ok(runtime) = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-    else {
+    let Some(runtime) = super::run::runtime() else {
         return exit::SOFTWARE;
     };
     let cameras = cfg.cameras.len();

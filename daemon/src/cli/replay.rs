@@ -73,11 +73,7 @@ pub fn main(args: ReplayArgs) -> u8 {
     };
     let counters = Arc::new(Counters::default());
     let cameras = cfg.cameras.len() as u64;
-    let Ok(runtime) = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-    else {
+    let Some(runtime) = super::run::runtime() else {
         return exit::SOFTWARE;
     };
     runtime.block_on(async move {

@@ -88,6 +88,18 @@ pub(super) fn load_for_recording(
     Ok(cfg)
 }
 
+/// The daemon's async side (link, lifecycle): two I/O threads; the stages
+/// run on their own threads. `None` (logged) when it cannot start.
+pub(super) fn runtime() -> Option<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("halo-io")
+        .enable_all()
+        .build()
+        .map_err(|e| tracing::error!(error = %e, "cannot start the runtime"))
+        .ok()
+}
+
 fn default_record_path(cfg: &Airframe) -> PathBuf {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -122,17 +134,8 @@ pub fn main(args: RunArgs) -> u8 {
             }
         },
     };
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("halo-io")
-        .enable_all()
-        .build()
-    {
-        Ok(r) => r,
-        Err(e) => {
-            tracing::error!(error = %e, "cannot start the runtime");
-            return exit::SOFTWARE;
-        }
+    let Some(runtime) = runtime() else {
+        return exit::SOFTWARE;
     };
     let code = runtime.block_on(serve(cfg, args, record.clone()));
     if let Some(r) = record.and_then(|r| r.close()) {
