@@ -6,7 +6,7 @@
 
 mod recording_support;
 
-use halo::avoid::{Coverage, Status, UNKNOWN_CM};
+use halo::avoid::{BinMask, Coverage, Status, UNKNOWN_CM};
 use recording_support::*;
 
 /// Each scenario loads both cores; run them one at a time.
@@ -141,9 +141,7 @@ fn camera_2_lost_mid_run_goes_unknown_at_once_and_recovers() {
     let cov = Coverage::from_airframe(&af).unwrap();
     let others = (0..af.cameras.len())
         .filter(|&i| i != 2)
-        .fold(cov.camera_bins(0).difference(cov.camera_bins(0)), |m, i| {
-            m.union(cov.camera_bins(i))
-        });
+        .fold(BinMask::EMPTY, |m, i| m.union(cov.camera_bins(i)));
     let exclusive = cov.camera_bins(2).difference(others);
     assert!(exclusive.count() > 0);
     let lost = 30..60;

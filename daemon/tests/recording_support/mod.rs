@@ -157,15 +157,14 @@ pub fn replay(af: &Airframe, rec: &Path, r: &Replay<'_>) -> Vec<Step> {
             height: h,
             data: &mask,
         };
-        let timing = det
-            .detect_panorama(
-                &img,
-                Some(&m),
-                &geom,
-                &af.detector.obstacle_classes,
-                &mut found,
-            )
-            .unwrap();
+        det.detect_panorama(
+            &img,
+            Some(&m),
+            &geom,
+            &af.detector.obstacle_classes,
+            &mut found,
+        )
+        .unwrap();
         let dets: Vec<_> = found.iter().map(halo::pipeline::to_avoid).collect();
         let t_s = t_ns as f64 * 1e-9;
         let latency_s = (r.latency_s)(s.index);
@@ -191,14 +190,13 @@ pub fn replay(af: &Airframe, rec: &Path, r: &Replay<'_>) -> Vec<Step> {
             name: "perceive",
             last_progress_s: Some(now_s),
         }];
-        let latency = timing.pre + timing.infer + timing.post;
         health.update(&HealthInput {
             now_s,
             stages: &stages,
             frame_set_age_s: Some(latency_s as f32),
             cameras_ok: &ok,
-            // The lockstep harness has no frame budget to miss.
-            detector_latency_ms: Some((latency.as_secs_f32() * 1e3).min(1.0)),
+            // Lockstep has no frame budget to miss: staleness comes from `latency_s`.
+            detector_latency_ms: None,
         });
         let setpoint = av.plan(now_s, &r.vehicle).map(|p| p.unwrap());
         let truth: FrameTruth = serde_json::from_slice(&s.ground_truth).unwrap();
