@@ -175,8 +175,21 @@ fn join(prefix: &str, key: &str) -> String {
     }
 }
 
+/// Keys that describe the entries of `detector.classes`: a file that sets a
+/// new class list starts them afresh instead of inheriting heights and
+/// obstacle flags written for another model's classes.
+const CLASS_KEYED: [&str; 2] = ["class-height-m", "obstacle-classes"];
+
 /// Deep-merge `over` into `base`: tables merge by key, anything else replaces.
 fn merge(base: &mut Table, over: Table, prefix: &str, file: &Path, prov: &mut Provenance) {
+    if prefix == "detector" && over.contains_key("classes") {
+        for key in CLASS_KEYED {
+            if base.remove(key).is_some() {
+                let full = join(prefix, key);
+                prov.retain(|k, _| !is_under(k, &full));
+            }
+        }
+    }
     for (key, value) in over {
         let full = join(prefix, &key);
         match (base.get_mut(&key), value) {

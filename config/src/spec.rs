@@ -78,7 +78,7 @@ pub const KEYS: &[KeySpec] = &[
     k("detector.model", "path", "", N, N, None, "ONNX model file."),
     k("detector.format", "enum", "", N, N, None, "`yolov8` ([1,4+nc,N]), `yolov5` ([1,N,5+nc]) or `end2end` ([1,K,6], NMS in graph)."),
     k("detector.input-size", "array of 2 int", "px", v(32.0), v(4096.0), None, "Model input [width, height]; multiples of 32."),
-    k("detector.classes", "array of string", "", N, N, None, "Class names in model output order."),
+    k("detector.classes", "array of string", "", N, N, None, "Class names in model output order. A file that sets it drops the class-height-m and obstacle-classes it inherits from its includes (they describe another class list)."),
     k("detector.class-height-m", "table of float", "m", v(0.01), v(100.0), Some("{}"), "Nominal real-world height per class name, used for ranging."),
     k("detector.default-height-m", "float", "m", v(0.01), v(100.0), Some("1.0"), "Height assumed for classes without an entry in class-height-m."),
     k("detector.obstacle-classes", "array of string", "", N, N, Some("all classes"), "Classes that count as obstacles."),

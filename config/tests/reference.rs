@@ -26,7 +26,12 @@ fn readme_table_matches_spec() {
 fn every_raw_key_is_in_the_spec() {
     // The shipped example with every section must only use documented keys.
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("airframes");
-    for f in ["defaults.toml", "sim-5cam.toml", "x500-jetson-5cam.toml"] {
+    for f in [
+        "defaults.toml",
+        "detector-centernet.toml",
+        "sim-5cam.toml",
+        "x500-jetson-5cam.toml",
+    ] {
         let t: toml::Table = std::fs::read_to_string(dir.join(f))
             .unwrap()
             .parse()
