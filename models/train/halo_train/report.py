@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import tempfile
 import time
@@ -87,6 +88,35 @@ def eval_airframe(model: Path, teacher: bool, imgsz: int, threads: int = 1) -> s
     return "\n".join(lines) + "\n"
 
 
+SIM_AIRFRAME = REPO / "config" / "airframes" / "sim-5cam.toml"
+CENTERNET = REPO / "config" / "airframes" / "detector-centernet.toml"
+STUDENT = REPO / "config" / "airframes" / "detector-student.toml"
+
+
+def bench_airframe(model: Path, teacher: bool) -> str:
+    """sim-5cam (cameras, recording, link) with this model as its detector,
+    at the detector fragment's own settings."""
+    fragment = CENTERNET if teacher else STUDENT
+    return (
+        f'include = ["{SIM_AIRFRAME}", "{fragment}"]\n'
+        f'[vehicle]\nname = "bench-{model.stem}"\n[detector]\nmodel = "{model.resolve()}"\n'
+    )
+
+
+def halo_fps(halo: Path, model: Path, teacher: bool, recording: Path, frames: int) -> dict[str, object]:
+    """`halo bench --json` on the recording: fps at full 360° and the stage medians."""
+    with tempfile.TemporaryDirectory() as tmp:
+        airframe = Path(tmp) / "bench.toml"
+        airframe.write_text(bench_airframe(model, teacher))
+        cmd = [str(halo), "bench", "--airframe", str(airframe), "--recording", str(recording)]
+        res = subprocess.run([*cmd, "--frames", str(frames), "--json"], capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        raise RuntimeError(f"halo bench exited {res.returncode}: {res.stderr.strip()[-400:]}")
+    doc = json.loads(res.stdout)
+    stages = {k: v["p50"] for k, v in doc["stages_ms"].items()}
+    return {"fps": doc["fps"], "frames": doc["frames"], "stage_p50_ms": stages, "cpu_percent": doc["cpu_percent"]}
+
+
 def ort_ms(path: Path, threads: int, runs: int = 30) -> float:
     """Median onnxruntime-python `run` time of one tile."""
     import onnxruntime as ort
@@ -132,7 +162,7 @@ def split_map(halo: Path, airframe: Path, split: Path, jobs: int) -> dict[str, f
     return res
 
 
-def measure(name: str, path: Path, data: Path, halo: Path, jobs: int) -> dict[str, object]:
+def measure(name: str, path: Path, data: Path, halo: Path, jobs: int, bench: Path | None, frames: int) -> dict:
     teacher = is_teacher(path)
     imgsz = 512 if teacher else int(_input_size(path))
     row: dict[str, object] = {"variant": name, "model": str(path), "format": "end2end" if teacher else "yolov8"}
@@ -145,6 +175,8 @@ def measure(name: str, path: Path, data: Path, halo: Path, jobs: int) -> dict[st
         for split in EVAL_SPLITS:
             if (data / split / "images").is_dir():
                 row[split] = split_map(halo, airframe, data / split, jobs)
+    if bench is not None:
+        row["bench"] = halo_fps(halo, path, teacher, bench, frames)
     return row
 
 
@@ -155,20 +187,53 @@ def _input_size(path: Path) -> int:
     return dims[-1].dim_value
 
 
+def markdown(rows: list[dict]) -> str:
+    """The README table: one row per variant, mAP as mAP50 / mAP50-95."""
+
+    def maps(row: dict, split: str) -> str:
+        m = row.get(split)
+        return f"{m['map50']:.3f} / {m['map50_95']:.3f}" if m else "—"
+
+    head = (
+        "| variant | params (M) | GFLOPs | mAP exact (composites) | mAP pseudo | mAP hand-checked "
+        "| ort ms/tile 1 thr | 2 thr | halo fps 360° (detect p50 ms) |\n|" + "---|" * 9 + "\n"
+    )
+    lines = []
+    for r in rows:
+        b = r.get("bench")
+        fps = f"{b['fps']:.2f} ({b['stage_p50_ms'].get('detect', float('nan')):.0f})" if b else "—"
+        lines.append(
+            f"| {r['variant']} | {r['params_m']:.2f} | {r['gflops']:.2f} | {maps(r, 'test-exact')} "
+            f"| {maps(r, 'test-pseudo')} | {maps(r, 'test-checked')} | {r['ort_ms_1t']:.1f} "
+            f"| {r['ort_ms_2t']:.1f} | {fps} |"
+        )
+    return head + "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m halo_train.report", description=__doc__.split("\n")[0])
     p.add_argument("--data", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--halo", type=Path, default=REPO / "target" / "release" / "halo")
     p.add_argument("--jobs", type=int, default=2)
-    p.add_argument("models", nargs="+", help="NAME=PATH.onnx")
+    p.add_argument("--bench", type=Path, help="recording for `halo bench` (e.g. the shipped sim-5cam.mcap)")
+    p.add_argument("--bench-frames", type=int, default=60)
+    p.add_argument("--skip-map", action="store_true", help="keep the mAP of an earlier run of the same variant")
+    p.add_argument("--markdown", action="store_true", help="print the table of --out and exit")
+    p.add_argument("models", nargs="*", help="NAME=PATH.onnx")
     args = p.parse_args(argv)
+    if args.markdown:
+        print(markdown(json.loads(args.out.read_text())), end="")
+        return 0
     # The teacher's airframe must still name the teacher (a sanity check on the base).
     airframe_detector(BASE_AIRFRAME)
     rows = json.loads(args.out.read_text()) if args.out.exists() else []
     for spec in args.models:
         name, _, path = spec.partition("=")
-        row = measure(name, Path(path), args.data, args.halo, args.jobs)
+        old = next((r for r in rows if r["variant"] == name), {})
+        data = Path("/nonexistent") if args.skip_map else args.data
+        row = measure(name, Path(path), data, args.halo, args.jobs, args.bench, args.bench_frames)
+        row = {**old, **row}
         rows = [r for r in rows if r["variant"] != name] + [row]
         args.out.write_text(json.dumps(rows, indent=1) + "\n")
         print(json.dumps(row), flush=True)

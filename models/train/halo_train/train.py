@@ -47,13 +47,25 @@ def seed_all(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def make_optimizer(model: nn.Module, lr: float, weight_decay: float = 5e-4) -> torch.optim.Optimizer:
+def make_optimizer(
+    model: nn.Module, lr: float, weight_decay: float = 5e-4, gamma_lr_mult: float = 1.0
+) -> torch.optim.Optimizer:
     """SGD; no weight decay on batch-norm scales and biases, so only the
-    pruning loss decides which scales shrink."""
-    decay, plain = [], []
+    pruning loss decides which scales shrink.  Batch-norm scales may learn
+    `gamma_lr_mult` times faster (the sparsity stage: see --gamma-lr-mult)."""
+    decay, plain, gammas = [], [], []
     for name, p in model.named_parameters():
-        (decay if name.endswith("conv.weight") else plain).append(p)
-    groups = [{"params": decay, "weight_decay": weight_decay}, {"params": plain, "weight_decay": 0.0}]
+        if name.endswith("conv.weight"):
+            decay.append(p)
+        elif name.endswith("bn.weight"):
+            gammas.append(p)
+        else:
+            plain.append(p)
+    groups = [
+        {"params": decay, "weight_decay": weight_decay, "lr_mult": 1.0},
+        {"params": plain, "weight_decay": 0.0, "lr_mult": 1.0},
+        {"params": gammas, "weight_decay": 0.0, "lr_mult": gamma_lr_mult},
+    ]
     return torch.optim.SGD(groups, lr=lr, momentum=0.937, nesterov=True)
 
 
@@ -163,6 +175,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--time-budget-s", type=float, default=45 * 60)
     p.add_argument("--export", action="store_true", help="write model.onnx at the end")
     p.add_argument(
+        "--gamma-lr-mult",
+        type=float,
+        default=1.0,
+        help="sparsity: learning-rate multiplier of the batch-norm scales, so they reach the target "
+        "capacity within a short CPU run (scales start near 1 and the pruning gradient is about 0.01)",
+    )
+    p.add_argument(
         "--no-sticky",
         action="store_true",
         help="sparsity: let scales at |γ| <= t move again (the bare STE dynamics; see capacity.StickyPruning)",
@@ -221,7 +240,8 @@ def run_train(args: argparse.Namespace) -> int:
     imgsz = model.cfg.imgsz
     train = YoloDataset(args.data, imgsz, model.cfg.nc, augment=True, seed=args.seed)
     val = YoloDataset(args.val, imgsz, model.cfg.nc, augment=False) if args.val else None
-    optimizer = make_optimizer(model, args.lr)
+    gamma_mult = args.gamma_lr_mult if args.stage == "sparsity" else 1.0
+    optimizer = make_optimizer(model, args.lr, gamma_lr_mult=gamma_mult)
     if optim_state is not None:
         optimizer.load_state_dict(optim_state)
     prune_loss = None
@@ -246,7 +266,7 @@ def run_train(args: argparse.Namespace) -> int:
             idx = order[bi * args.batch : (bi + 1) * args.batch].tolist()
             images, targets = collate([train[i] for i in idx])
             for g in optimizer.param_groups:
-                g["lr"] = lr_at(int(meta["step"]), total, args.lr)
+                g["lr"] = lr_at(int(meta["step"]), total, args.lr) * g.get("lr_mult", 1.0)
             parts = train_step(model, images, targets, optimizer, prune_loss)
             if sticky is not None:
                 parts["held_zero"] = sticky.after_step()

@@ -63,6 +63,29 @@ def test_one_training_step_with_pruning_loss(tiny):
     assert float(model.b0.bn.weight.detach().mean()) < 1.0
 
 
+def test_gamma_lr_mult_speeds_up_batch_norm_scales_only(tiny):
+    data = YoloDataset(tiny, 64, NC, augment=False)
+    images, targets = collate([data[i] for i in range(2)])
+    moved = {}
+    for mult in (1.0, 5.0):
+        torch.manual_seed(0)
+        model = Student(StudentConfig(width=0.125, imgsz=64))
+        opt = make_optimizer(model, lr=0.01, gamma_lr_mult=mult)
+        assert [g["lr_mult"] for g in opt.param_groups] == [1.0, 1.0, mult]
+        fast = {id(q) for q in opt.param_groups[2]["params"]}
+        assert all(n.endswith("bn.weight") for n, p in model.named_parameters() if id(p) in fast)
+        for g in opt.param_groups:
+            g["lr"] = 0.01 * g["lr_mult"]
+        before = model.b0.bn.weight.detach().clone(), model.b0.conv.weight.detach().clone()
+        train_step(model, images, targets, opt, PruneLoss(model, 64, removal=0.3))
+        moved[mult] = (
+            float((model.b0.bn.weight.detach() - before[0]).abs().sum()),
+            float((model.b0.conv.weight.detach() - before[1]).abs().sum()),
+        )
+    assert moved[5.0][0] == pytest.approx(5 * moved[1.0][0], rel=1e-3)
+    assert moved[5.0][1] == pytest.approx(moved[1.0][1], rel=1e-3)
+
+
 def test_map_perfect_and_shifted():
     gt = [torch.tensor([[0.0, 10, 10, 30, 30], [1.0, 40, 40, 60, 70]])]
     perfect = [torch.tensor([[10, 10, 30, 30, 0.9, 0.0], [40, 40, 60, 70, 0.8, 1.0]])]
