@@ -29,7 +29,9 @@ fn every_raw_key_is_in_the_spec() {
     for f in [
         "defaults.toml",
         "detector-centernet.toml",
+        "detector-student.toml",
         "sim-5cam.toml",
+        "sim-5cam-student.toml",
         "x500-jetson-5cam.toml",
     ] {
         let t: toml::Table = std::fs::read_to_string(dir.join(f))

@@ -36,7 +36,10 @@ fn amd64_package_lists_installs_and_verifies() {
         "./usr/bin/halo",
         "./lib/systemd/system/halo.service",
         "./etc/halo/airframes/defaults.toml",
+        "./etc/halo/airframes/detector-centernet.toml",
+        "./etc/halo/airframes/detector-student.toml",
         "./etc/halo/airframes/sim-5cam.toml",
+        "./etc/halo/airframes/sim-5cam-student.toml",
         "./etc/halo/airframes/x500-jetson-5cam.toml",
         "./usr/share/halo/models/",
         "./usr/share/doc/halo/copyright",
@@ -51,6 +54,12 @@ fn amd64_package_lists_installs_and_verifies() {
             .lines()
             .any(|l| l.ends_with("/usr/share/halo/models/centernet-mbv3-coco.onnx")),
         "the default model is missing:\n{listing}"
+    );
+    assert!(
+        listing
+            .lines()
+            .any(|l| l.ends_with("/usr/share/halo/models/student/halo-student.onnx")),
+        "the pruned student is missing:\n{listing}"
     );
     assert!(
         !listing.contains("random"),
@@ -76,6 +85,7 @@ fn amd64_package_lists_installs_and_verifies() {
     run(Command::new(&installed)
         .arg("check-config")
         .arg(airframes.join("sim-5cam.toml"))
+        .arg(airframes.join("sim-5cam-student.toml"))
         .arg(airframes.join("x500-jetson-5cam.toml")));
     let unit = std::fs::read_to_string(root.join("lib/systemd/system/halo.service")).unwrap();
     let unit_path = dir.path().join("halo.service");

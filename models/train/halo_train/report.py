@@ -212,7 +212,7 @@ def markdown(rows: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m halo_train.report", description=__doc__.split("\n")[0])
-    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--data", type=Path, help="the dataset (required unless --markdown)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--halo", type=Path, default=REPO / "target" / "release" / "halo")
     p.add_argument("--jobs", type=int, default=2)
@@ -225,6 +225,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.markdown:
         print(markdown(json.loads(args.out.read_text())), end="")
         return 0
+    if args.data is None or not args.models:
+        p.error("--data and at least one NAME=PATH.onnx are needed (or --markdown)")
     # The teacher's airframe must still name the teacher (a sanity check on the base).
     airframe_detector(BASE_AIRFRAME)
     rows = json.loads(args.out.read_text()) if args.out.exists() else []
