@@ -30,6 +30,13 @@ def halo_binary() -> Path:
     return path
 
 
+def halo_detect(halo: Path, airframe: Path, image: Path) -> dict:
+    cmd = [str(halo), "detect", "--airframe", str(airframe), "--image", str(image), "--json"]
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)
+
+
 def reference(model: Path, image: np.ndarray, threshold: float) -> list[tuple[int, float, np.ndarray]]:
     """A 320×320 image needs no letterbox: the input is the pixels / 255."""
     sess = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"])
@@ -65,14 +72,7 @@ def test_shipped_student_runs_through_halo_detect(tmp_path):
             "score-threshold = 0.01", f"score-threshold = {threshold}"
         )
     )
-    res = subprocess.run(
-        [str(halo), "detect", "--airframe", str(airframe), "--image", str(tmp_path / "crop.png"), "--json"],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert res.returncode == 0, res.stderr
-    dets = json.loads(res.stdout)["detections"]
+    dets = halo_detect(halo, airframe, tmp_path / "crop.png")["detections"]
     assert len(dets) == len(ref), (dets, ref)
     ours = torch.tensor([d["box"] for d in dets], dtype=torch.float32)
     theirs = torch.tensor(np.stack([r[2] for r in ref]), dtype=torch.float32).clamp(0, SIZE)
@@ -92,13 +92,6 @@ def test_exported_student_loads_in_halo_detect(tmp_path):
     Image.fromarray(np.full((240, 400, 3), 90, np.uint8)).save(tmp_path / "grey.png")
     airframe = tmp_path / "eval.toml"
     airframe.write_text(eval_airframe(onnx_path, teacher=False, imgsz=SIZE))
-    res = subprocess.run(
-        [str(halo), "detect", "--airframe", str(airframe), "--image", str(tmp_path / "grey.png"), "--json"],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert res.returncode == 0, res.stderr
-    doc = json.loads(res.stdout)
+    doc = halo_detect(halo, airframe, tmp_path / "grey.png")
     assert {d["class"] for d in doc["detections"]} <= set(CLASSES)
     assert set(doc["timing_ms"]) == {"pre", "infer", "post"}
