@@ -292,7 +292,9 @@ fn ring_solve_recovers_random_errors_on_random_cameras() {
 fn updated_airframe_file_loads_with_the_new_extrinsics() {
     let dir = tempfile::tempdir().unwrap();
     let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/airframes");
-    std::fs::copy(src.join("defaults.toml"), dir.path().join("defaults.toml")).unwrap();
+    for f in ["defaults.toml", "detector-centernet.toml"] {
+        std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
+    }
     let text = std::fs::read_to_string(src.join("sim-5cam.toml")).unwrap();
     let before = halo_config::load(&src.join("sim-5cam.toml")).unwrap();
     let new: Vec<Extrinsics> = before

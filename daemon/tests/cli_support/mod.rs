@@ -48,11 +48,11 @@ pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// `sim-5cam.toml` and the `defaults.toml` it includes, copied into `dir`
-/// (so a rewritten copy beside them still loads); returns the airframe path.
+/// `sim-5cam.toml` and the fragments it includes, copied into `dir` (so a
+/// rewritten copy beside them still loads); returns the airframe path.
 pub fn sim_airframe_in(dir: &Path) -> PathBuf {
     let src = root().join("config/airframes");
-    for f in ["sim-5cam.toml", "defaults.toml"] {
+    for f in ["sim-5cam.toml", "defaults.toml", "detector-centernet.toml"] {
         std::fs::copy(src.join(f), dir.join(f)).unwrap();
     }
     dir.join("sim-5cam.toml")
