@@ -9,7 +9,7 @@
 
 mod common;
 
-use common::{halo, repo};
+use common::{assert_ok, halo, repo};
 
 #[test]
 fn student_finds_the_shipped_recordings_obstacles() {
@@ -24,11 +24,7 @@ fn student_finds_the_shipped_recordings_obstacles() {
         .arg(repo("tests/fixtures/recordings/sim-5cam.mcap"))
         .output()
         .unwrap();
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
+    assert_ok(&res);
     let rows: Vec<serde_json::Value> = std::fs::read_to_string(&out)
         .unwrap()
         .lines()

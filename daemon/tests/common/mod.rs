@@ -2,7 +2,7 @@
 #![allow(clippy::unwrap_used, dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 
 /// A path in the repository.
 pub fn repo(p: &str) -> PathBuf {
@@ -29,4 +29,13 @@ pub fn slow_airframe(dir: &Path) -> PathBuf {
     )
     .unwrap();
     p
+}
+
+/// Asserts a child exited 0, showing its stderr otherwise.
+pub fn assert_ok(res: &Output) {
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
 }
