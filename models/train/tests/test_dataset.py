@@ -3,6 +3,7 @@ import random
 from pathlib import Path
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from halo_train.build import airframe_detector, box_lines, is_val
@@ -111,7 +112,7 @@ def test_random_rig_is_a_valid_airframe(tmp_path):
     assert text.count("[[camera]]") in range(3, 7)
     halo = REPO / "target" / "debug" / "halo"
     if not halo.exists():
-        return
+        pytest.skip(f"{halo} not built (scripts/test runs cargo test first)")
     import subprocess
 
     (tmp_path / "rig.toml").write_text(text)
