@@ -122,6 +122,13 @@ fn main() {
     };
     let mut plain =
         Stitcher::from_models(single.models().to_vec(), *single.mapping(), plain_opts).unwrap();
+    let scalar_opts = StitchOptions {
+        threads: 1,
+        simd: false,
+        ..StitchOptions::default()
+    };
+    let mut scalar =
+        Stitcher::from_models(single.models().to_vec(), *single.mapping(), scalar_opts).unwrap();
     let frames: Vec<Vec<u8>> = single
         .models()
         .iter()
@@ -143,11 +150,15 @@ fn main() {
         frame_count()
     );
     println!("  LUT build (once)                   {lut_ms:8.1} ms");
+    println!("  kernels                            {}", single.kernels());
     let st1 = time_ms("halo stitch, 1 thread", Clock::Cpu, || {
         single.stitch(&inputs, &mut rgb, &mut mask).unwrap();
     });
     let st1_plain = time_ms("halo stitch, 1 thread, gains off", Clock::Cpu, || {
         plain.stitch(&inputs, &mut rgb, &mut mask).unwrap();
+    });
+    time_ms("halo stitch, 1 thread, scalar", Clock::Cpu, || {
+        scalar.stitch(&inputs, &mut rgb, &mut mask).unwrap();
     });
     let stn = time_ms(
         &format!("halo stitch, {threads} threads"),

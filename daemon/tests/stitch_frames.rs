@@ -115,6 +115,42 @@ fn threads_do_not_change_the_output() {
     assert!(outs.windows(2).all(|w| w[0] == w[1]));
 }
 
+/// The SIMD kernels (SSE4.1 / NEON) against the scalar ones on a whole rig:
+/// the same bytes, masks and gain estimates, frame after frame, with a
+/// darker camera (gains move away from 1) and a camera lost for a frame.
+#[test]
+fn simd_kernels_give_the_scalar_bytes() {
+    let sphere = synthetic_sphere(720, 360);
+    let src = sphere_source(720, 360, &sphere);
+    let mut rigs = [true, false].map(|simd| {
+        let opts = StitchOptions {
+            gain_smoothing: 0.3,
+            simd,
+            ..StitchOptions::default()
+        };
+        let models = ring(5, 320, 240, 134.25, NO_DIST, -5.0);
+        Stitcher::from_models(models, mapping(720, 180, 15.0, -20.0), opts).unwrap()
+    });
+    assert_eq!(rigs[1].kernels(), "scalar");
+    eprintln!("kernels under test: {}", rigs[0].kernels());
+    let mut frames = render_all(rigs[0].models(), &src);
+    for v in frames[1].iter_mut() {
+        *v = (f64::from(*v) * 0.7).round() as u8;
+    }
+    for frame in 0..8 {
+        let mut inputs = rgb_inputs(rigs[0].models(), &frames);
+        if frame == 3 {
+            inputs[2] = None;
+        }
+        let [a, b] = &mut rigs;
+        let (x, y) = (stitch_once(a, &inputs), stitch_once(b, &inputs));
+        assert!(x.rgb == y.rgb, "frame {frame}: panoramas differ");
+        assert_eq!(x.mask, y.mask, "frame {frame}");
+        assert_eq!(a.gains(), b.gains(), "frame {frame}");
+    }
+    assert!(rigs[0].gains()[1] > 1.2, "gains {:?}", rigs[0].gains());
+}
+
 #[test]
 fn gain_compensation_evens_out_a_darker_camera() {
     let models = ring(5, 320, 240, 134.25, NO_DIST, -5.0);
@@ -232,14 +268,14 @@ fn remap_tables_match_the_camera_models() {
             let p = st.models()[k]
                 .project_dir(st.mapping().direction_at(col, row))
                 .unwrap();
-            // Fixed point keeps 1/128 px.
+            // Fixed point keeps 1/64 px.
             assert!(
-                (f64::from(t.map_x[px]) - p[0]).abs() <= 0.5 / 128.0 + 1e-4,
+                (f64::from(t.map_x[px]) - p[0]).abs() <= 0.5 / 64.0 + 1e-4,
                 "{px}: {} vs {}",
                 t.map_x[px],
                 p[0]
             );
-            assert!((f64::from(t.map_y[px]) - p[1]).abs() <= 0.5 / 128.0 + 1e-4);
+            assert!((f64::from(t.map_y[px]) - p[1]).abs() <= 0.5 / 64.0 + 1e-4);
         }
     }
 }

@@ -43,12 +43,12 @@ pub(crate) fn remap_tables(lut: &Lut, cameras: usize) -> Vec<RemapTable> {
                         continue;
                     };
                     let one = FRAC_ONE as f32;
-                    tab.map_x[px] = f32::from(t.x) + f32::from(t.fx) / one;
-                    tab.map_y[px] = f32::from(t.y) + f32::from(t.fy) / one;
+                    tab.map_x[px] = f32::from(t.x()) + f32::from(t.fx()) / one;
+                    tab.map_y[px] = f32::from(t.y()) + f32::from(t.fy()) / one;
                     tab.weight[px] = if per == 1 {
                         1.0
                     } else {
-                        f32::from(t.w) / f32::from(W_ONE)
+                        f32::from(t.w()) / f32::from(W_ONE)
                     };
                 }
             }

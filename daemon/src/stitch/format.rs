@@ -82,11 +82,14 @@ impl<'a> InputImage<'a> {
     }
 }
 
-/// Fractions of a source pixel are stored in 1/128 steps (0..=128).
-pub(crate) const FRAC_BITS: u32 = 7;
+/// Fractions of a source pixel are stored in 1/64 steps (0..=64): 6 bits
+/// keep the horizontal weights inside the signed bytes the x86 SIMD kernel
+/// multiplies by (OpenCV's remap uses 1/32).
+pub(crate) const FRAC_BITS: u32 = 6;
 pub(crate) const FRAC_ONE: u32 = 1 << FRAC_BITS;
 
-/// Bilinear blend of four 8-bit values with 7-bit fractions, rounded.
+/// Bilinear blend of four 8-bit values with `FRAC_BITS` fractions, rounded
+/// once. Every sampler (scalar and SIMD) computes exactly this.
 #[inline(always)]
 fn lerp2(p00: u32, p01: u32, p10: u32, p11: u32, fx: u32, fy: u32) -> u32 {
     let top = p00 * (FRAC_ONE - fx) + p01 * fx;
@@ -105,7 +108,7 @@ pub fn yuv_to_rgb(y: u32, u: u32, v: u32) -> [u8; 3] {
 }
 
 /// Reads an RGB value at a fixed-point source position (x, y integer top-left
-/// pixel, fractions in 1/128). The caller guarantees x + 1 < width, y + 1 < height
+/// pixel, fractions in 1/64). The caller guarantees x + 1 < width, y + 1 < height
 /// and a consistent image; out-of-range reads return black instead of panicking.
 pub(crate) trait Sampler {
     fn sample(img: &InputImage<'_>, x: usize, y: usize, fx: u32, fy: u32) -> [u8; 3];
@@ -120,18 +123,20 @@ pub(crate) struct Nv12;
 #[derive(Debug)]
 pub(crate) struct Grey;
 
-/// Three 8-bit channels in 16-bit lanes of a u64, so one multiply weights
-/// all three (a lane holds at most 255 · 128 < 2¹⁶).
+/// Three 8-bit channels in 21-bit lanes of a u64, so one multiply weights
+/// all three and both passes fit before the single rounding
+/// (a lane holds at most 255 · 64 · 64 + 2048 < 2²¹).
 #[inline(always)]
 fn spread3(p: &[u8]) -> u64 {
     match p {
-        [r, g, b, ..] => u64::from(*r) | u64::from(*g) << 16 | u64::from(*b) << 32,
+        [r, g, b, ..] => u64::from(*r) | u64::from(*g) << 21 | u64::from(*b) << 42,
         _ => 0,
     }
 }
 
-const LANES_8BIT: u64 = 0x00FF_00FF_00FF;
-const LANES_HALF: u64 = 0x0040_0040_0040;
+const LANE: u64 = 1 | 1 << 21 | 1 << 42;
+const LANES_8BIT: u64 = 0xFF * LANE;
+const LANES_HALF: u64 = (1 << (2 * FRAC_BITS - 1)) * LANE;
 
 impl Sampler for Rgb24 {
     #[inline(always)]
@@ -143,15 +148,11 @@ impl Sampler for Rgb24 {
         ) else {
             return [0; 3];
         };
-        // Horizontal then vertical pass, each rounded back to 8 bits per lane
-        // (at most 1 LSB from exact bilinear).
         let (fx, fy, one) = (u64::from(fx), u64::from(fy), u64::from(FRAC_ONE));
         let top = spread3(a) * (one - fx) + spread3(&a[3..]) * fx;
         let bot = spread3(b) * (one - fx) + spread3(&b[3..]) * fx;
-        let top = ((top + LANES_HALF) >> FRAC_BITS) & LANES_8BIT;
-        let bot = ((bot + LANES_HALF) >> FRAC_BITS) & LANES_8BIT;
-        let v = ((top * (one - fy) + bot * fy + LANES_HALF) >> FRAC_BITS) & LANES_8BIT;
-        [v as u8, (v >> 16) as u8, (v >> 32) as u8]
+        let v = ((top * (one - fy) + bot * fy + LANES_HALF) >> (2 * FRAC_BITS)) & LANES_8BIT;
+        [v as u8, (v >> 21) as u8, (v >> 42) as u8]
     }
 }
 
@@ -243,26 +244,27 @@ mod tests {
         assert_eq!(lerp2(10, 20, 30, 40, FRAC_ONE, 0), 20);
         assert_eq!(lerp2(10, 20, 30, 40, 0, FRAC_ONE), 30);
         assert_eq!(lerp2(10, 20, 30, 40, FRAC_ONE, FRAC_ONE), 40);
-        assert_eq!(lerp2(0, 255, 0, 255, 64, 64), 128);
+        let half = FRAC_ONE / 2;
+        assert_eq!(lerp2(0, 255, 0, 255, half, half), 128);
     }
 
     #[test]
-    fn packed_rgb_bilinear_is_within_one_of_exact() {
+    fn packed_rgb_bilinear_is_exact() {
         let data: Vec<u8> = (0..4 * 2 * 3).map(|i| (i * 37 % 251) as u8).collect();
         let img = InputImage::packed(InputFormat::Rgb24, 4, 2, &data);
-        for fx in [0, 1, 31, 64, 100, 127, 128] {
-            for fy in [0, 5, 64, 127, 128] {
+        for fx in 0..=FRAC_ONE {
+            for fy in [0, 1, 5, 31, 32, 33, 63, 64] {
                 let got = Rgb24::sample(&img, 1, 0, fx, fy);
                 for c in 0..3 {
                     let p = |x: usize, y: usize| u32::from(data[(y * 4 + x) * 3 + c]);
                     let want = lerp2(p(1, 0), p(2, 0), p(1, 1), p(2, 1), fx, fy);
-                    assert!(u32::from(got[c]).abs_diff(want) <= 1, "{fx} {fy} {c}");
+                    assert_eq!(u32::from(got[c]), want, "{fx} {fy} {c}");
                 }
             }
         }
         assert_eq!(Rgb24::sample(&img, 1, 0, 0, 0), [data[3], data[4], data[5]]);
         assert_eq!(
-            Rgb24::sample(&img, 2, 0, 128, 128),
+            Rgb24::sample(&img, 2, 0, FRAC_ONE, FRAC_ONE),
             [data[21], data[22], data[23]]
         );
     }

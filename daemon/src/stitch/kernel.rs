@@ -3,6 +3,7 @@
 
 use super::format::{Grey, InputFormat, InputImage, Nv12, Rgb24, Sampler, Yuyv};
 use super::lut::{Lut, Run, Tap, NONE};
+use super::simd::{self, Isa};
 
 /// Overlap statistics of one camera pair: raw channel sums of both cameras.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -21,6 +22,7 @@ pub(crate) struct FrameCtx<'f, 'a> {
     pub live: &'f [bool],
     /// Per camera gain in 1/256.
     pub gains: &'f [u32],
+    pub isa: Isa,
 }
 
 #[inline(always)]
@@ -34,10 +36,10 @@ fn single<S: Sampler>(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]
     for (px, t) in out.chunks_exact_mut(3).zip(taps) {
         let s = S::sample(
             img,
-            usize::from(t.x),
-            usize::from(t.y),
-            u32::from(t.fx),
-            u32::from(t.fy),
+            usize::from(t.x()),
+            usize::from(t.y()),
+            u32::from(t.fx()),
+            u32::from(t.fy()),
         );
         // Unity gain (compensation off or settled at 1) skips the multiplies.
         px.copy_from_slice(&if g == 256 { s } else { apply_gain(s, g) });
@@ -92,10 +94,10 @@ impl Sampler for AnyFormat {
 fn sample_tap<S: Sampler>(img: &InputImage<'_>, t: &Tap) -> [u8; 3] {
     S::sample(
         img,
-        usize::from(t.x),
-        usize::from(t.y),
-        u32::from(t.fx),
-        u32::from(t.fy),
+        usize::from(t.x()),
+        usize::from(t.y()),
+        u32::from(t.fx()),
+        u32::from(t.fy()),
     )
 }
 
@@ -113,8 +115,8 @@ fn dual<A: Sampler, B: Sampler>(
     for (px, t) in out.chunks_exact_mut(3).zip(taps.chunks_exact(2)) {
         let sa = sample_tap::<A>(a, &t[0]);
         let sb = sample_tap::<B>(b, &t[1]);
-        let wa = ga * u32::from(t[0].w);
-        let wb = gb * u32::from(t[1].w);
+        let wa = ga * u32::from(t[0].w());
+        let wb = gb * u32::from(t[1].w());
         for c in 0..3 {
             let v = (u32::from(sa[c]) * wa + u32::from(sb[c]) * wb + 32768) >> 16;
             px[c] = v.min(255) as u8;
@@ -194,16 +196,21 @@ fn stitch_run(
     let ok = match (live_input(ctx, run.a), live_input(ctx, run.b)) {
         _ if taps.len() != len * taps_per => false,
         (Some(a), None) if run.b == NONE => {
-            single_dyn(a, taps, gain(run.a), rgb);
+            if !simd::single(ctx.isa, a, taps, gain(run.a), rgb) {
+                single_dyn(a, taps, gain(run.a), rgb);
+            }
             true
         }
         (Some(a), Some(b)) => {
             let mut scratch = PairAcc::default();
             let slot = acc.get_mut(usize::from(run.pair)).unwrap_or(&mut scratch);
-            if a.format == b.format {
-                dual_same(a, b, taps, gain(run.a), gain(run.b), rgb, slot);
-            } else {
-                dual::<AnyFormat, AnyFormat>(a, b, taps, gain(run.a), gain(run.b), rgb, slot);
+            let gains = [gain(run.a), gain(run.b)];
+            if !simd::dual(ctx.isa, a, b, taps, gains, rgb, slot) {
+                if a.format == b.format {
+                    dual_same(a, b, taps, gains[0], gains[1], rgb, slot);
+                } else {
+                    dual::<AnyFormat, AnyFormat>(a, b, taps, gains[0], gains[1], rgb, slot);
+                }
             }
             true
         }

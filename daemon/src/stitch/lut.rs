@@ -15,14 +15,54 @@ pub(crate) const NONE: u8 = u8::MAX;
 /// Blend weights are in 1/256.
 pub(crate) const W_ONE: u16 = 256;
 
-/// One source sample: top-left pixel and 7-bit fractions, plus blend weight.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub(crate) struct Tap {
-    pub x: u16,
-    pub y: u16,
-    pub fx: u8,
-    pub fy: u8,
-    pub w: u16,
+/// One source sample: top-left pixel, fractions in 1/64 and blend weight,
+/// packed into one u64 (bits 0–15 x, 16–31 y, 32–39 fx, 40–47 fy, 48–63 w)
+/// so the SIMD kernels load it whole and shuffle the weights out of it.
+#[derive(Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) struct Tap(u64);
+
+impl Tap {
+    pub(crate) const fn new(x: u16, y: u16, fx: u8, fy: u8, w: u16) -> Self {
+        Self(x as u64 | (y as u64) << 16 | (fx as u64) << 32 | (fy as u64) << 40 | (w as u64) << 48)
+    }
+    #[inline(always)]
+    pub(crate) const fn x(self) -> u16 {
+        self.0 as u16
+    }
+    #[inline(always)]
+    pub(crate) const fn y(self) -> u16 {
+        (self.0 >> 16) as u16
+    }
+    #[inline(always)]
+    pub(crate) const fn fx(self) -> u8 {
+        (self.0 >> 32) as u8
+    }
+    #[inline(always)]
+    pub(crate) const fn fy(self) -> u8 {
+        (self.0 >> 40) as u8
+    }
+    #[inline(always)]
+    pub(crate) const fn w(self) -> u16 {
+        (self.0 >> 48) as u16
+    }
+    /// The packed form, which the x86 kernel shuffles the fractions out of.
+    #[inline(always)]
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    pub(crate) const fn bits(self) -> u64 {
+        self.0
+    }
+}
+
+impl std::fmt::Debug for Tap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tap")
+            .field("x", &self.x())
+            .field("y", &self.y())
+            .field("fx", &self.fx())
+            .field("fy", &self.fy())
+            .field("w", &self.w())
+            .finish()
+    }
 }
 
 /// Columns [col, col + len) of one row, seen by camera `a` alone (`b` = NONE),
@@ -82,7 +122,7 @@ fn quantize(p: [f64; 2], m: &CameraModel, w: u16) -> Tap {
     };
     let (x, fx) = axis(p[0], m.width());
     let (y, fy) = axis(p[1], m.height());
-    Tap { x, y, fx, fy, w }
+    Tap::new(x, y, fx, fy, w)
 }
 
 /// Which of the two cameras of an overlap covers its left side, judged from

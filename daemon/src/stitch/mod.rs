@@ -19,6 +19,7 @@ mod lut;
 pub mod mapping;
 mod pool;
 pub mod render;
+mod simd;
 mod stitcher;
 
 pub use blend::{arc_weight, edge_weight};

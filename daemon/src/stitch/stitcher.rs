@@ -9,6 +9,7 @@ use super::kernel::{stitch_band, FrameCtx, PairAcc};
 use super::lut::{self, Lut};
 use super::mapping::{MappingError, PanoramaMapping};
 use super::pool::Pool;
+use super::simd::Isa;
 use halo_config::{Camera, Panorama};
 use std::sync::Mutex;
 
@@ -82,6 +83,9 @@ pub struct StitchOptions {
     pub gain_compensation: bool,
     /// Weight of each frame's new gain estimate (exponential smoothing), (0, 1].
     pub gain_smoothing: f64,
+    /// Use the CPU's SIMD kernels (SSE4.1, NEON) for RGB24 cameras; false
+    /// forces the portable scalar kernels, which give the same bytes.
+    pub simd: bool,
 }
 
 impl Default for StitchOptions {
@@ -91,6 +95,7 @@ impl Default for StitchOptions {
             band_rows: 16,
             gain_compensation: true,
             gain_smoothing: 0.1,
+            simd: true,
         }
     }
 }
@@ -126,6 +131,7 @@ pub struct Stitcher {
     solver: GainSolver,
     band_acc: Vec<Mutex<Vec<PairAcc>>>,
     totals: Vec<PairAcc>,
+    isa: Isa,
 }
 
 impl Stitcher {
@@ -182,6 +188,11 @@ impl Stitcher {
                 .map(|_| Mutex::new(vec![PairAcc::default(); npairs]))
                 .collect(),
             totals: vec![PairAcc::default(); npairs],
+            isa: if opts.simd {
+                Isa::detect()
+            } else {
+                Isa::SCALAR
+            },
             live: vec![false; n],
             gains_q: vec![256; n],
             solver: GainSolver::new(n),
@@ -203,6 +214,11 @@ impl Stitcher {
 
     pub fn threads(&self) -> usize {
         self.pool.threads()
+    }
+
+    /// The kernels in use: "sse4.1", "neon" or "scalar".
+    pub fn kernels(&self) -> &'static str {
+        self.isa.name()
     }
 
     /// Current smoothed gain per camera (1.0 = unchanged).
@@ -274,6 +290,7 @@ impl Stitcher {
             inputs,
             live: &self.live,
             gains: &self.gains_q,
+            isa: self.isa,
         };
         let (rgb, mask) = (OutPtr(out_rgb.as_mut_ptr()), OutPtr(out_mask.as_mut_ptr()));
         let band_rows = self.opts.band_rows;

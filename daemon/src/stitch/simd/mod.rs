@@ -1,0 +1,112 @@
+//! SIMD kernels for RGB24 runs, the bulk of a stitch: SSE4.1 on x86-64
+//! (picked at run time), NEON on aarch64 (always there). Each produces
+//! exactly the scalar kernels' bytes and overlap sums; the scalar kernels
+//! stay the reference and the fallback (other formats, other CPUs).
+
+#[cfg(target_arch = "aarch64")]
+mod neon;
+#[cfg(target_arch = "x86_64")]
+mod x86;
+
+use super::format::{InputFormat, InputImage};
+use super::kernel::PairAcc;
+use super::lut::Tap;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Scalar,
+    #[cfg(target_arch = "x86_64")]
+    Sse41,
+    #[cfg(target_arch = "aarch64")]
+    Neon,
+}
+
+/// The instruction set the kernels may use. Only [`Isa::detect`] yields a
+/// SIMD kind, so holding one proves the CPU has it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Isa(Kind);
+
+impl Isa {
+    pub(crate) const SCALAR: Self = Self(Kind::Scalar);
+
+    /// The best set this CPU runs.
+    pub(crate) fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("sse4.1") {
+            return Self(Kind::Sse41);
+        }
+        #[cfg(target_arch = "aarch64")]
+        return Self(Kind::Neon);
+        #[allow(unreachable_code)]
+        Self::SCALAR
+    }
+
+    /// Name for logs and benchmarks.
+    pub(crate) fn name(self) -> &'static str {
+        match self.0 {
+            Kind::Scalar => "scalar",
+            #[cfg(target_arch = "x86_64")]
+            Kind::Sse41 => "sse4.1",
+            #[cfg(target_arch = "aarch64")]
+            Kind::Neon => "neon",
+        }
+    }
+}
+
+/// One camera alone over a run. False when not handled here (the caller
+/// then runs the scalar kernel).
+#[inline]
+pub(crate) fn single(isa: Isa, img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]) -> bool {
+    if img.format != InputFormat::Rgb24 {
+        return false;
+    }
+    match isa.0 {
+        Kind::Scalar => false,
+        #[cfg(target_arch = "x86_64")]
+        Kind::Sse41 => {
+            // SAFETY: `Kind::Sse41` is only built after run-time detection.
+            unsafe { x86::single(img, taps, g, out) };
+            true
+        }
+        #[cfg(target_arch = "aarch64")]
+        Kind::Neon => {
+            neon::single(img, taps, g, out);
+            true
+        }
+    }
+}
+
+/// Both cameras of an overlap live (taps interleaved a, b): the blend and
+/// the overlap sums. False when not handled here.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn dual(
+    isa: Isa,
+    a: &InputImage<'_>,
+    b: &InputImage<'_>,
+    taps: &[Tap],
+    gains: [u32; 2],
+    out: &mut [u8],
+    acc: &mut PairAcc,
+) -> bool {
+    if a.format != InputFormat::Rgb24 || b.format != InputFormat::Rgb24 {
+        return false;
+    }
+    match isa.0 {
+        Kind::Scalar => false,
+        #[cfg(target_arch = "x86_64")]
+        Kind::Sse41 => {
+            // SAFETY: as in `single`.
+            unsafe { x86::dual(a, b, taps, gains, out, acc) };
+            true
+        }
+        #[cfg(target_arch = "aarch64")]
+        Kind::Neon => {
+            neon::dual(a, b, taps, gains, out, acc);
+            true
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,166 @@
+//! The SIMD kernels must give the scalar kernels' bytes and overlap sums,
+//! on every run length (the 4-pixel body and the remainder), every fraction,
+//! any gain, padded strides and taps whose 8-byte loads would leave the frame.
+#![allow(clippy::unwrap_used)]
+
+use super::Isa;
+use crate::stitch::format::{InputFormat, InputImage, FRAC_ONE};
+use crate::stitch::kernel::{stitch_band, FrameCtx, PairAcc};
+use crate::stitch::lut::{Lut, Run, Tap, NONE, W_ONE};
+
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u32 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 32) as u32
+    }
+    fn below(&mut self, n: u32) -> u32 {
+        self.next() % n
+    }
+}
+
+/// (width, height, stride) of the three test cameras: odd sizes, a padded
+/// stride, and buffers that end exactly where the frame does.
+const CAMS: [(u32, u32, usize); 3] = [(17, 9, 51), (8, 5, 40), (33, 12, 99)];
+
+fn frames(rng: &mut Rng) -> Vec<Vec<u8>> {
+    CAMS.iter()
+        .map(|&(_, h, s)| (0..s * h as usize).map(|_| rng.below(256) as u8).collect())
+        .collect()
+}
+
+fn tap(rng: &mut Rng, cam: u8, w: u16) -> Tap {
+    let (cw, ch, _) = CAMS[usize::from(cam)];
+    let frac = |r: &mut Rng| match r.below(4) {
+        0 => 0,
+        1 => FRAC_ONE as u8,
+        _ => r.below(FRAC_ONE + 1) as u8,
+    };
+    // One tap in four sits on the last cell, where the fallback loads.
+    let corner = rng.below(4) == 0;
+    let x = if corner { cw - 2 } else { rng.below(cw - 1) } as u16;
+    let y = if corner { ch - 2 } else { rng.below(ch - 1) } as u16;
+    let (fx, fy) = (frac(rng), frac(rng));
+    let t = Tap::new(x, y, fx, fy, w);
+    assert_eq!((t.x(), t.y(), t.fx(), t.fy(), t.w()), (x, y, fx, fy, w));
+    t
+}
+
+/// One run per row: single-camera runs and overlaps, lengths 0 to 13.
+fn lut(rng: &mut Rng) -> Lut {
+    let mut l = Lut {
+        width: 16,
+        height: 0,
+        row_runs: vec![0],
+        runs: Vec::new(),
+        taps: Vec::new(),
+        pairs: vec![[0, 1], [0, 2], [1, 2]],
+    };
+    for len in 0..14u16 {
+        for (a, b, pair) in [
+            (0, NONE, NONE),
+            (1, NONE, NONE),
+            (2, NONE, NONE),
+            (0, 1, 0),
+            (1, 2, 2),
+            (0, 2, 1),
+        ] {
+            let tap0 = l.taps.len() as u32;
+            for _ in 0..len {
+                if b == NONE {
+                    l.taps.push(tap(rng, a, W_ONE));
+                } else {
+                    let w = rng.below(u32::from(W_ONE) + 1) as u16;
+                    l.taps.push(tap(rng, a, w));
+                    l.taps.push(tap(rng, b, W_ONE - w));
+                }
+            }
+            let col = rng.below(u32::from(16 - len) + 1) as u16;
+            l.runs.push(Run {
+                col,
+                len,
+                a,
+                b,
+                pair,
+                tap: tap0,
+            });
+            l.height += 1;
+            l.row_runs.push(l.runs.len() as u32);
+        }
+    }
+    l
+}
+
+fn stitch(
+    isa: Isa,
+    lut: &Lut,
+    frames: &[Vec<u8>],
+    gains: &[u32],
+) -> (Vec<u8>, Vec<u8>, Vec<PairAcc>) {
+    let inputs: Vec<_> = CAMS
+        .iter()
+        .zip(frames)
+        .map(|(&(w, h, stride), f)| {
+            Some(InputImage {
+                format: InputFormat::Rgb24,
+                width: w,
+                height: h,
+                stride,
+                data: f,
+            })
+        })
+        .collect();
+    let ctx = FrameCtx {
+        lut,
+        inputs: &inputs,
+        live: &[true; 3],
+        gains,
+        isa,
+    };
+    let (mut rgb, mut mask) = (
+        vec![1u8; lut.width * lut.height * 3],
+        vec![1u8; lut.width * lut.height],
+    );
+    let mut acc = vec![PairAcc::default(); lut.pairs.len()];
+    stitch_band(&ctx, 0, lut.height, &mut rgb, &mut mask, &mut acc);
+    (rgb, mask, acc)
+}
+
+#[test]
+fn simd_matches_scalar_bytes_and_sums() {
+    let isa = Isa::detect();
+    if isa == Isa::SCALAR {
+        eprintln!("no SIMD kernels on this CPU; nothing to compare");
+        return;
+    }
+    let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+    for gains in [[256, 256, 256], [300, 200, 256], [1024, 64, 511]] {
+        for _ in 0..20 {
+            let (lut, frames) = (lut(&mut rng), frames(&mut rng));
+            let want = stitch(Isa::SCALAR, &lut, &frames, &gains);
+            let got = stitch(isa, &lut, &frames, &gains);
+            assert_eq!(got.0, want.0, "{} rgb, gains {gains:?}", isa.name());
+            assert_eq!(got.1, want.1, "{} mask", isa.name());
+            assert_eq!(got.2, want.2, "{} overlap sums", isa.name());
+        }
+    }
+}
+
+#[test]
+fn saturated_and_black_sources_stay_exact() {
+    let isa = Isa::detect();
+    let mut rng = Rng(7);
+    let lut = lut(&mut rng);
+    for fill in [0u8, 255] {
+        let frames: Vec<Vec<u8>> = CAMS
+            .iter()
+            .map(|&(_, h, s)| vec![fill; s * h as usize])
+            .collect();
+        let (rgb, _, _) = stitch(isa, &lut, &frames, &[1024, 1024, 256]);
+        let (want, _, _) = stitch(Isa::SCALAR, &lut, &frames, &[1024, 1024, 256]);
+        assert_eq!(rgb, want);
+    }
+}
