@@ -76,6 +76,40 @@ fn sphere(w: u32, h: u32) -> Vec<u8> {
     img
 }
 
+/// BT.601 limited-range YUYV or NV12 of an RGB24 frame (chroma of the
+/// pixel pair's / 2×2 block's first pixel; the figures only need the layout).
+fn to_yuv(fmt: InputFormat, rgb: &[u8], w: usize, h: usize) -> Vec<u8> {
+    let px = |x: usize, y: usize| {
+        let p = &rgb[(y * w + x) * 3..];
+        let (r, g, b) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        [
+            16.0 + 0.257 * r + 0.504 * g + 0.098 * b,
+            128.0 - 0.148 * r - 0.291 * g + 0.439 * b,
+            128.0 + 0.439 * r - 0.368 * g - 0.071 * b,
+        ]
+        .map(|v| v.round().clamp(0.0, 255.0) as u8)
+    };
+    let mut out = Vec::with_capacity(w * h * 2);
+    for y in 0..h {
+        for x in (0..w).step_by(2) {
+            let ([y0, u, v], [y1, ..]) = (px(x, y), px(x + 1, y));
+            match fmt {
+                InputFormat::Yuyv => out.extend([y0, u, y1, v]),
+                _ => out.extend([y0, y1]),
+            }
+        }
+    }
+    if fmt == InputFormat::Nv12 {
+        for y in (0..h).step_by(2) {
+            for x in (0..w).step_by(2) {
+                let [_, u, v] = px(x, y);
+                out.extend([u, v]);
+            }
+        }
+    }
+    out
+}
+
 fn python() -> PathBuf {
     if let Ok(p) = std::env::var("HALO_PYTHON") {
         return p.into();
@@ -160,6 +194,21 @@ fn main() {
     time_ms("halo stitch, 1 thread, scalar", Clock::Cpu, || {
         scalar.stitch(&inputs, &mut rgb, &mut mask).unwrap();
     });
+    // Camera formats other than RGB24 run the scalar kernels.
+    for fmt in [InputFormat::Yuyv, InputFormat::Nv12] {
+        let raw: Vec<Vec<u8>> = frames.iter().map(|f| to_yuv(fmt, f, 640, 480)).collect();
+        let yuv: Vec<_> = raw
+            .iter()
+            .map(|f| Some(InputImage::packed(fmt, 640, 480, f)))
+            .collect();
+        time_ms(
+            &format!("halo stitch, 1 thread, {fmt:?}"),
+            Clock::Cpu,
+            || {
+                single.stitch(&yuv, &mut rgb, &mut mask).unwrap();
+            },
+        );
+    }
     let stn = time_ms(
         &format!("halo stitch, {threads} threads"),
         Clock::Wall,
@@ -186,6 +235,7 @@ fn main() {
             out_dst.copy_from_slice(std::hint::black_box(&out_src));
         },
     );
+    let floor = gather_floor(&single, &frames, &mut rgb);
     plain.stitch(&inputs, &mut rgb, &mut mask).unwrap();
 
     println!(
@@ -193,8 +243,44 @@ fn main() {
         st1 / memcpy_in,
         stn / memcpy_in
     );
+    println!(
+        "  nearest-neighbour gather / memcpy(input) = {:.1}x (no remap can go below this)",
+        floor / memcpy_in
+    );
     let _ = (st1_plain, memcpy_out);
     opencv(&single, &frames, &rgb, threads, [st1, stn]);
+}
+
+/// The cheapest remap over the same maps: per panorama pixel one 3-byte
+/// copy from the nearest source pixel of its heaviest camera (no
+/// interpolation, no blend, offsets precomputed). Its time bounds from below
+/// what any remap of these maps costs on this machine.
+fn gather_floor(st: &Stitcher, frames: &[Vec<u8>], out: &mut [u8]) -> f64 {
+    let tables = st.remap_tables();
+    let src: Vec<u8> = frames.concat();
+    let mut base = 0usize;
+    let mut best = vec![(0.0f32, u32::MAX); out.len() / 3];
+    for (t, (m, f)) in tables.iter().zip(st.models().iter().zip(frames)) {
+        let w = m.width() as usize;
+        for (px, b) in best.iter_mut().enumerate() {
+            if t.weight[px] > b.0 {
+                let (x, y) = (t.map_x[px].round() as usize, t.map_y[px].round() as usize);
+                let x = x.min(w - 1);
+                let y = y.min(m.height() as usize - 1);
+                *b = (t.weight[px], (base + (y * w + x) * 3) as u32);
+            }
+        }
+        base += f.len();
+    }
+    let idx: Vec<u32> = best.iter().map(|b| b.1).collect();
+    time_ms("nearest-neighbour gather (floor)", Clock::Cpu, || {
+        let src = std::hint::black_box(&src);
+        for (o, &i) in out.chunks_exact_mut(3).zip(&idx) {
+            if let Some(p) = src.get(i as usize..i as usize + 3) {
+                o.copy_from_slice(p);
+            }
+        }
+    })
 }
 
 /// Exports maps and frames, runs the OpenCV script, prints its figures and

@@ -1,12 +1,17 @@
-//! SIMD kernels for RGB24 runs, the bulk of a stitch: SSE4.1 on x86-64
-//! (picked at run time), NEON on aarch64 (always there). Each produces
-//! exactly the scalar kernels' bytes and overlap sums; the scalar kernels
-//! stay the reference and the fallback (other formats, other CPUs).
+//! SIMD kernels for RGB24 and YUYV cameras, the bulk of a stitch: SSE4.1
+//! on x86-64 (picked at run time), NEON on aarch64 (always there). Each
+//! produces exactly the scalar kernels' bytes and overlap sums; the scalar
+//! kernels stay the reference and the fallback (NV12, GREY, rigs mixing
+//! formats in an overlap, other CPUs).
 
 #[cfg(target_arch = "aarch64")]
 mod neon;
+#[cfg(target_arch = "aarch64")]
+mod neon_fetch;
 #[cfg(target_arch = "x86_64")]
 mod x86;
+#[cfg(target_arch = "x86_64")]
+mod x86_fetch;
 
 use super::format::{InputFormat, InputImage};
 use super::kernel::PairAcc;
@@ -57,23 +62,20 @@ impl Isa {
 /// then runs the scalar kernel).
 #[inline]
 pub(crate) fn single(isa: Isa, img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]) -> bool {
-    if img.format != InputFormat::Rgb24 {
-        return false;
-    }
-    match isa.0 {
-        Kind::Scalar => false,
+    use InputFormat::{Rgb24, Yuyv};
+    match (isa.0, img.format) {
+        // SAFETY: `Kind::Sse41` is only built after run-time detection.
         #[cfg(target_arch = "x86_64")]
-        Kind::Sse41 => {
-            // SAFETY: `Kind::Sse41` is only built after run-time detection.
-            unsafe { x86::single(img, taps, g, out) };
-            true
-        }
+        (Kind::Sse41, Rgb24) => unsafe { x86::single::<x86_fetch::Rgb>(img, taps, g, out) },
+        #[cfg(target_arch = "x86_64")]
+        (Kind::Sse41, Yuyv) => unsafe { x86::single::<x86_fetch::Yuyv>(img, taps, g, out) },
         #[cfg(target_arch = "aarch64")]
-        Kind::Neon => {
-            neon::single(img, taps, g, out);
-            true
-        }
+        (Kind::Neon, Rgb24) => neon::single::<neon_fetch::Rgb>(img, taps, g, out),
+        #[cfg(target_arch = "aarch64")]
+        (Kind::Neon, Yuyv) => neon::single::<neon_fetch::Yuyv>(img, taps, g, out),
+        _ => return false,
     }
+    true
 }
 
 /// Both cameras of an overlap live (taps interleaved a, b): the blend and
@@ -89,23 +91,23 @@ pub(crate) fn dual(
     out: &mut [u8],
     acc: &mut PairAcc,
 ) -> bool {
-    if a.format != InputFormat::Rgb24 || b.format != InputFormat::Rgb24 {
+    use InputFormat::{Rgb24, Yuyv};
+    if a.format != b.format {
         return false;
     }
-    match isa.0 {
-        Kind::Scalar => false,
+    match (isa.0, a.format) {
+        // SAFETY: as in `single`.
         #[cfg(target_arch = "x86_64")]
-        Kind::Sse41 => {
-            // SAFETY: as in `single`.
-            unsafe { x86::dual(a, b, taps, gains, out, acc) };
-            true
-        }
+        (Kind::Sse41, Rgb24) => unsafe { x86::dual::<x86_fetch::Rgb>(a, b, taps, gains, out, acc) },
+        #[cfg(target_arch = "x86_64")]
+        (Kind::Sse41, Yuyv) => unsafe { x86::dual::<x86_fetch::Yuyv>(a, b, taps, gains, out, acc) },
         #[cfg(target_arch = "aarch64")]
-        Kind::Neon => {
-            neon::dual(a, b, taps, gains, out, acc);
-            true
-        }
+        (Kind::Neon, Rgb24) => neon::dual::<neon_fetch::Rgb>(a, b, taps, gains, out, acc),
+        #[cfg(target_arch = "aarch64")]
+        (Kind::Neon, Yuyv) => neon::dual::<neon_fetch::Yuyv>(a, b, taps, gains, out, acc),
+        _ => return false,
     }
+    true
 }
 
 #[cfg(test)]

@@ -1,47 +1,12 @@
-//! NEON RGB24 kernels (aarch64 always has NEON). One pixel per register:
-//! each source row is loaded as 8 bytes, its right neighbour is the same
-//! bytes moved by one pixel, and widening multiply-adds do the horizontal
-//! then the vertical pass; four pixels are narrowed and stored together.
+//! NEON kernels (aarch64 always has NEON): one pixel per register as
+//! [r g b 0] u32 lanes (from a `Fetch` sampler), gain or blend, then four
+//! pixels narrowed and stored together.
 
-use crate::stitch::format::{InputImage, Rgb24, Sampler, FRAC_BITS, FRAC_ONE};
+use super::neon_fetch::Fetch;
+use crate::stitch::format::InputImage;
 use crate::stitch::kernel::PairAcc;
 use crate::stitch::lut::Tap;
 use std::arch::aarch64::*;
-
-const SHIFT: i32 = 2 * FRAC_BITS as i32;
-const ONE: u32 = FRAC_ONE;
-
-/// [r g b x] of one sample as u32 lanes (lane 3 is not a channel), exactly
-/// `Rgb24::sample` in lanes 0..3.
-#[inline(always)]
-fn sample(img: &InputImage<'_>, t: Tap) -> uint32x4_t {
-    let (x, y, s) = (usize::from(t.x()), usize::from(t.y()), img.stride);
-    let (fx, fy) = (u32::from(t.fx()), u32::from(t.fy()));
-    let off = y * s + x * 3;
-    if off + s + 8 > img.data.len() {
-        // The last pixels of a frame: 8-byte loads would run past its end.
-        let [r, g, b] = Rgb24::sample(img, x, y, fx, fy);
-        let lanes = [u32::from(r), u32::from(g), u32::from(b), 0];
-        // SAFETY: NEON is in the aarch64 baseline; reads a local [u32; 4].
-        return unsafe { vld1q_u32(lanes.as_ptr()) };
-    }
-    // SAFETY: NEON is in the aarch64 baseline; both 8-byte loads are inside
-    // `img.data` (checked just above).
-    unsafe {
-        let p = img.data.as_ptr().add(off);
-        let (top, bot) = (vld1_u8(p), vld1_u8(p.add(s)));
-        let (w0, w1) = (vdup_n_u8((ONE - fx) as u8), vdup_n_u8(fx as u8));
-        // Lanes 0..3: channel · (1 − fx) + right neighbour's channel · fx.
-        let h_top = vmlal_u8(vmull_u8(top, w0), vext_u8::<3>(top, top), w1);
-        let h_bot = vmlal_u8(vmull_u8(bot, w0), vext_u8::<3>(bot, bot), w1);
-        let v = vmlal_n_u16(
-            vmull_n_u16(vget_low_u16(h_top), (ONE - fy) as u16),
-            vget_low_u16(h_bot),
-            fy as u16,
-        );
-        vshrq_n_u32::<SHIFT>(vaddq_u32(v, vdupq_n_u32(1 << (SHIFT - 1))))
-    }
-}
 
 /// (v · g + 128) >> 8 per lane; the narrowing saturates to 255 later.
 #[inline(always)]
@@ -60,7 +25,7 @@ fn blend(a: uint32x4_t, wa: u32, b: uint32x4_t, wb: u32) -> uint32x4_t {
     }
 }
 
-/// Saturating u32 → u8 of two pixels: [r g b x r g b x].
+/// Saturating u32 → u8 of two pixels: [r g b 0 r g b 0].
 #[inline(always)]
 fn narrow2(p: uint32x4_t, q: uint32x4_t) -> uint8x8_t {
     // SAFETY: NEON is in the aarch64 baseline.
@@ -90,15 +55,15 @@ fn store1(p: uint32x4_t, out: &mut [u8]) {
     out[..3].copy_from_slice(&v[..3]);
 }
 
-pub(super) fn single(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]) {
+pub(super) fn single<F: Fetch>(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]) {
     let with_gain = g != 256;
     let (mut quads, mut outs) = (taps.chunks_exact(4), out.chunks_exact_mut(12));
     for (t, o) in (&mut quads).zip(&mut outs) {
         let mut p = [
-            sample(img, t[0]),
-            sample(img, t[1]),
-            sample(img, t[2]),
-            sample(img, t[3]),
+            F::sample(img, t[0]),
+            F::sample(img, t[1]),
+            F::sample(img, t[2]),
+            F::sample(img, t[3]),
         ];
         if with_gain {
             for v in &mut p {
@@ -112,12 +77,12 @@ pub(super) fn single(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8])
         .iter()
         .zip(outs.into_remainder().chunks_exact_mut(3))
     {
-        let v = sample(img, *t);
+        let v = F::sample(img, *t);
         store1(if with_gain { gain(v, g) } else { v }, o);
     }
 }
 
-pub(super) fn dual(
+pub(super) fn dual<F: Fetch>(
     a: &InputImage<'_>,
     b: &InputImage<'_>,
     taps: &[Tap],
@@ -128,7 +93,7 @@ pub(super) fn dual(
     // SAFETY (all blocks below): NEON is in the aarch64 baseline.
     let (mut sum_a, mut sum_b) = unsafe { (vdupq_n_u32(0), vdupq_n_u32(0)) };
     let mut px = |t: &[Tap]| {
-        let (sa, sb) = (sample(a, t[0]), sample(b, t[1]));
+        let (sa, sb) = (F::sample(a, t[0]), F::sample(b, t[1]));
         unsafe {
             sum_a = vaddq_u32(sum_a, sa);
             sum_b = vaddq_u32(sum_b, sb);
@@ -146,8 +111,8 @@ pub(super) fn dual(
     {
         store1(px(t), o);
     }
-    // Lane 3 is not a channel; each lane holds at most 255 · 65535.
-    let total = |v: uint32x4_t| u64::from(unsafe { vaddvq_u32(vsetq_lane_u32::<3>(0, v)) });
+    // Lane 3 is zero; a lane holds at most 255 · 65535, three lanes fit u32.
+    let total = |v: uint32x4_t| u64::from(unsafe { vaddvq_u32(v) });
     acc.sum_a += total(sum_a);
     acc.sum_b += total(sum_b);
     acc.n += (taps.len() / 2) as u64;

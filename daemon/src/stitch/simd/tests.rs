@@ -22,18 +22,26 @@ impl Rng {
     }
 }
 
-/// (width, height, stride) of the three test cameras: odd sizes, a padded
-/// stride, and buffers that end exactly where the frame does.
-const CAMS: [(u32, u32, usize); 3] = [(17, 9, 51), (8, 5, 40), (33, 12, 99)];
+type Cams = [(u32, u32, usize); 3];
 
-fn frames(rng: &mut Rng) -> Vec<Vec<u8>> {
-    CAMS.iter()
+/// (width, height, stride) of the three test cameras: small and odd sizes,
+/// a padded stride, and buffers that end exactly where the frame does.
+fn cams(fmt: InputFormat) -> Cams {
+    match fmt {
+        // YUYV needs even widths; 2 bytes per pixel.
+        InputFormat::Yuyv => [(18, 9, 36), (8, 5, 24), (34, 12, 68)],
+        _ => [(17, 9, 51), (8, 5, 40), (33, 12, 99)],
+    }
+}
+
+fn frames(rng: &mut Rng, cams: &Cams) -> Vec<Vec<u8>> {
+    cams.iter()
         .map(|&(_, h, s)| (0..s * h as usize).map(|_| rng.below(256) as u8).collect())
         .collect()
 }
 
-fn tap(rng: &mut Rng, cam: u8, w: u16) -> Tap {
-    let (cw, ch, _) = CAMS[usize::from(cam)];
+fn tap(rng: &mut Rng, cams: &Cams, cam: u8, w: u16) -> Tap {
+    let (cw, ch, _) = cams[usize::from(cam)];
     let frac = |r: &mut Rng| match r.below(4) {
         0 => 0,
         1 => FRAC_ONE as u8,
@@ -50,7 +58,7 @@ fn tap(rng: &mut Rng, cam: u8, w: u16) -> Tap {
 }
 
 /// One run per row: single-camera runs and overlaps, lengths 0 to 13.
-fn lut(rng: &mut Rng) -> Lut {
+fn lut(rng: &mut Rng, cams: &Cams) -> Lut {
     let mut l = Lut {
         width: 16,
         height: 0,
@@ -71,11 +79,11 @@ fn lut(rng: &mut Rng) -> Lut {
             let tap0 = l.taps.len() as u32;
             for _ in 0..len {
                 if b == NONE {
-                    l.taps.push(tap(rng, a, W_ONE));
+                    l.taps.push(tap(rng, cams, a, W_ONE));
                 } else {
                     let w = rng.below(u32::from(W_ONE) + 1) as u16;
-                    l.taps.push(tap(rng, a, w));
-                    l.taps.push(tap(rng, b, W_ONE - w));
+                    l.taps.push(tap(rng, cams, a, w));
+                    l.taps.push(tap(rng, cams, b, W_ONE - w));
                 }
             }
             let col = rng.below(u32::from(16 - len) + 1) as u16;
@@ -94,18 +102,15 @@ fn lut(rng: &mut Rng) -> Lut {
     l
 }
 
-fn stitch(
-    isa: Isa,
-    lut: &Lut,
-    frames: &[Vec<u8>],
-    gains: &[u32],
-) -> (Vec<u8>, Vec<u8>, Vec<PairAcc>) {
-    let inputs: Vec<_> = CAMS
+type Out = (Vec<u8>, Vec<u8>, Vec<PairAcc>);
+
+fn stitch(isa: Isa, fmt: InputFormat, lut: &Lut, frames: &[Vec<u8>], gains: &[u32]) -> Out {
+    let inputs: Vec<_> = cams(fmt)
         .iter()
         .zip(frames)
         .map(|(&(w, h, stride), f)| {
             Some(InputImage {
-                format: InputFormat::Rgb24,
+                format: fmt,
                 width: w,
                 height: h,
                 stride,
@@ -129,6 +134,8 @@ fn stitch(
     (rgb, mask, acc)
 }
 
+const FORMATS: [InputFormat; 2] = [InputFormat::Rgb24, InputFormat::Yuyv];
+
 #[test]
 fn simd_matches_scalar_bytes_and_sums() {
     let isa = Isa::detect();
@@ -137,14 +144,18 @@ fn simd_matches_scalar_bytes_and_sums() {
         return;
     }
     let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
-    for gains in [[256, 256, 256], [300, 200, 256], [1024, 64, 511]] {
-        for _ in 0..20 {
-            let (lut, frames) = (lut(&mut rng), frames(&mut rng));
-            let want = stitch(Isa::SCALAR, &lut, &frames, &gains);
-            let got = stitch(isa, &lut, &frames, &gains);
-            assert_eq!(got.0, want.0, "{} rgb, gains {gains:?}", isa.name());
-            assert_eq!(got.1, want.1, "{} mask", isa.name());
-            assert_eq!(got.2, want.2, "{} overlap sums", isa.name());
+    for fmt in FORMATS {
+        let cams = cams(fmt);
+        for gains in [[256, 256, 256], [300, 200, 256], [1024, 64, 511]] {
+            for _ in 0..20 {
+                let (lut, frames) = (lut(&mut rng, &cams), frames(&mut rng, &cams));
+                let want = stitch(Isa::SCALAR, fmt, &lut, &frames, &gains);
+                let got = stitch(isa, fmt, &lut, &frames, &gains);
+                let what = format!("{} {fmt:?} gains {gains:?}", isa.name());
+                assert_eq!(got.0, want.0, "{what}: rgb");
+                assert_eq!(got.1, want.1, "{what}: mask");
+                assert_eq!(got.2, want.2, "{what}: overlap sums");
+            }
         }
     }
 }
@@ -153,14 +164,22 @@ fn simd_matches_scalar_bytes_and_sums() {
 fn saturated_and_black_sources_stay_exact() {
     let isa = Isa::detect();
     let mut rng = Rng(7);
-    let lut = lut(&mut rng);
-    for fill in [0u8, 255] {
-        let frames: Vec<Vec<u8>> = CAMS
-            .iter()
-            .map(|&(_, h, s)| vec![fill; s * h as usize])
-            .collect();
-        let (rgb, _, _) = stitch(isa, &lut, &frames, &[1024, 1024, 256]);
-        let (want, _, _) = stitch(Isa::SCALAR, &lut, &frames, &[1024, 1024, 256]);
-        assert_eq!(rgb, want);
+    for fmt in FORMATS {
+        let cams = cams(fmt);
+        let lut = lut(&mut rng, &cams);
+        // For YUYV these bytes also drive the colour conversion to both clamps.
+        for fill in [0u8, 255] {
+            let frames: Vec<Vec<u8>> = cams
+                .iter()
+                .map(|&(_, h, s)| vec![fill; s * h as usize])
+                .collect();
+            let gains = [1024, 1024, 256];
+            let got = stitch(isa, fmt, &lut, &frames, &gains);
+            assert_eq!(
+                got,
+                stitch(Isa::SCALAR, fmt, &lut, &frames, &gains),
+                "{fmt:?} {fill}"
+            );
+        }
     }
 }

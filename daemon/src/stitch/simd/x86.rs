@@ -1,49 +1,12 @@
-//! SSE4.1 RGB24 kernels. One pixel per register: its two source rows are
-//! loaded as 8 bytes each, shuffled into (left, right) byte pairs for
-//! `pmaddubsw` (horizontal pass), then (top, bottom) word pairs for
-//! `pmaddwd` (vertical pass); four pixels are packed and stored together.
+//! SSE4.1 kernels: one pixel per register as [r g b 0] i32 lanes (from a
+//! `Fetch` sampler), gain or blend, then four pixels packed and stored
+//! together.
 
-use crate::stitch::format::{InputImage, Rgb24, Sampler, FRAC_BITS, FRAC_ONE};
+use super::x86_fetch::Fetch;
+use crate::stitch::format::InputImage;
 use crate::stitch::kernel::PairAcc;
 use crate::stitch::lut::Tap;
 use std::arch::x86_64::*;
-
-// `pmaddubsw` multiplies by signed bytes: a weight of FRAC_ONE must fit.
-const _: () = assert!(FRAC_ONE <= 127);
-const SHIFT: i32 = 2 * FRAC_BITS as i32;
-const ONE: i32 = FRAC_ONE as i32;
-
-/// [r g b 0] of one sample as i32 lanes, exactly `Rgb24::sample`.
-#[inline(always)]
-unsafe fn sample(img: &InputImage<'_>, t: Tap) -> __m128i {
-    // SAFETY: called only from the SSE4.1 kernels below; the two 8-byte
-    // loads are inside `img.data` (checked just before them).
-    unsafe {
-        let (x, y, s) = (usize::from(t.x()), usize::from(t.y()), img.stride);
-        let off = y * s + x * 3;
-        if off + s + 8 > img.data.len() {
-            // The last pixels of a frame: 8-byte loads would run past its end.
-            let [r, g, b] = Rgb24::sample(img, x, y, u32::from(t.fx()), u32::from(t.fy()));
-            return _mm_setr_epi32(i32::from(r), i32::from(g), i32::from(b), 0);
-        }
-        // Bytes 0..8 top row (r0 g0 b0 r1 g1 b1 ..), 8..16 bottom row.
-        let p = img.data.as_ptr().add(off);
-        let top = _mm_loadl_epi64(p.cast());
-        let v = _mm_castpd_si128(_mm_loadh_pd(_mm_castsi128_pd(top), p.add(s).cast()));
-        // Pairs (left, right) ordered so the products come out (top, bottom)
-        // per channel.
-        let pairs = _mm_setr_epi8(0, 3, 8, 11, 1, 4, 9, 12, 2, 5, 10, 13, -1, -1, -1, -1);
-        let v = _mm_shuffle_epi8(v, pairs);
-        // Weights from the tap's own bytes: (1 − fx, fx) bytes, (1 − fy, fy) words.
-        let tv = _mm_cvtsi64_si128(t.bits() as i64);
-        let fx = _mm_shuffle_epi8(tv, _mm_set1_epi8(4));
-        let wx = _mm_unpacklo_epi8(_mm_sub_epi8(_mm_set1_epi8(ONE as i8), fx), fx);
-        let fy = _mm_shuffle_epi8(tv, _mm_set1_epi16(0x8005u16 as i16));
-        let wy = _mm_unpacklo_epi16(_mm_sub_epi16(_mm_set1_epi16(ONE as i16), fy), fy);
-        let v = _mm_madd_epi16(_mm_maddubs_epi16(v, wx), wy);
-        _mm_srli_epi32::<SHIFT>(_mm_add_epi32(v, _mm_set1_epi32(1 << (SHIFT - 1))))
-    }
-}
 
 /// (v · g + 128) >> 8 per lane; the pack saturates to 255 later.
 #[inline(always)]
@@ -92,7 +55,7 @@ unsafe fn store1(p: __m128i, out: &mut [u8]) {
 /// # Safety
 /// The CPU must support SSE4.1.
 #[target_feature(enable = "sse4.1")]
-pub(super) unsafe fn single(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]) {
+pub(super) unsafe fn single<F: Fetch>(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]) {
     // SAFETY: this function's own contract (SSE4.1 present).
     unsafe {
         let gv = _mm_set1_epi32(g as i32);
@@ -100,10 +63,10 @@ pub(super) unsafe fn single(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mu
         let (mut quads, mut outs) = (taps.chunks_exact(4), out.chunks_exact_mut(12));
         for (t, o) in (&mut quads).zip(&mut outs) {
             let mut p = [
-                sample(img, t[0]),
-                sample(img, t[1]),
-                sample(img, t[2]),
-                sample(img, t[3]),
+                F::sample(img, t[0]),
+                F::sample(img, t[1]),
+                F::sample(img, t[2]),
+                F::sample(img, t[3]),
             ];
             if with_gain {
                 p = [
@@ -117,7 +80,7 @@ pub(super) unsafe fn single(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mu
         }
         let rest = outs.into_remainder().chunks_exact_mut(3);
         for (t, o) in quads.remainder().iter().zip(rest) {
-            let v = sample(img, *t);
+            let v = F::sample(img, *t);
             store1(if with_gain { gain(v, gv) } else { v }, o);
         }
     }
@@ -125,7 +88,7 @@ pub(super) unsafe fn single(img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mu
 
 /// One overlap pixel: both samples, their blend; adds the samples to the sums.
 #[inline(always)]
-unsafe fn blend_px(
+unsafe fn blend_px<F: Fetch>(
     a: &InputImage<'_>,
     b: &InputImage<'_>,
     t: &[Tap],
@@ -134,7 +97,7 @@ unsafe fn blend_px(
 ) -> __m128i {
     // SAFETY: called only from the SSE4.1 kernels below.
     unsafe {
-        let (sa, sb) = (sample(a, t[0]), sample(b, t[1]));
+        let (sa, sb) = (F::sample(a, t[0]), F::sample(b, t[1]));
         sums[0] = _mm_add_epi32(sums[0], sa);
         sums[1] = _mm_add_epi32(sums[1], sb);
         blend(sa, ga * u32::from(t[0].w()), sb, gb * u32::from(t[1].w()))
@@ -144,7 +107,7 @@ unsafe fn blend_px(
 /// # Safety
 /// The CPU must support SSE4.1.
 #[target_feature(enable = "sse4.1")]
-pub(super) unsafe fn dual(
+pub(super) unsafe fn dual<F: Fetch>(
     a: &InputImage<'_>,
     b: &InputImage<'_>,
     taps: &[Tap],
@@ -158,16 +121,16 @@ pub(super) unsafe fn dual(
         let (mut octs, mut outs) = (taps.chunks_exact(8), out.chunks_exact_mut(12));
         for (t, o) in (&mut octs).zip(&mut outs) {
             let p = [
-                blend_px(a, b, &t[0..2], g, &mut sums),
-                blend_px(a, b, &t[2..4], g, &mut sums),
-                blend_px(a, b, &t[4..6], g, &mut sums),
-                blend_px(a, b, &t[6..8], g, &mut sums),
+                blend_px::<F>(a, b, &t[0..2], g, &mut sums),
+                blend_px::<F>(a, b, &t[2..4], g, &mut sums),
+                blend_px::<F>(a, b, &t[4..6], g, &mut sums),
+                blend_px::<F>(a, b, &t[6..8], g, &mut sums),
             ];
             store4(p, o);
         }
         let rest = outs.into_remainder().chunks_exact_mut(3);
         for (t, o) in octs.remainder().chunks_exact(2).zip(rest) {
-            store1(blend_px(a, b, t, g, &mut sums), o);
+            store1(blend_px::<F>(a, b, t, g, &mut sums), o);
         }
         // Lane 3 is zero; a lane holds at most 255 · 65535, three lanes fit u32.
         for (sum, total) in sums.into_iter().zip([&mut acc.sum_a, &mut acc.sum_b]) {
