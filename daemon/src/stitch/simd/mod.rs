@@ -1,8 +1,8 @@
-//! SIMD kernels for RGB24 and YUYV cameras, the bulk of a stitch: SSE4.1
-//! on x86-64 (picked at run time), NEON on aarch64 (always there). Each
-//! produces exactly the scalar kernels' bytes and overlap sums; the scalar
-//! kernels stay the reference and the fallback (NV12, GREY, rigs mixing
-//! formats in an overlap, other CPUs).
+//! SIMD kernels for RGB24, YUYV and NV12 cameras, the bulk of a stitch:
+//! SSE4.1 on x86-64 (picked at run time), NEON on aarch64 (always there).
+//! Each produces exactly the scalar kernels' bytes and overlap sums; the
+//! scalar kernels stay the reference and the fallback (GREY, overlaps of
+//! two cameras with different formats, other CPUs).
 
 #[cfg(target_arch = "aarch64")]
 mod neon;
@@ -62,17 +62,21 @@ impl Isa {
 /// then runs the scalar kernel).
 #[inline]
 pub(crate) fn single(isa: Isa, img: &InputImage<'_>, taps: &[Tap], g: u32, out: &mut [u8]) -> bool {
-    use InputFormat::{Rgb24, Yuyv};
+    use InputFormat::{Nv12, Rgb24, Yuyv};
     match (isa.0, img.format) {
         // SAFETY: `Kind::Sse41` is only built after run-time detection.
         #[cfg(target_arch = "x86_64")]
         (Kind::Sse41, Rgb24) => unsafe { x86::single::<x86_fetch::Rgb>(img, taps, g, out) },
         #[cfg(target_arch = "x86_64")]
         (Kind::Sse41, Yuyv) => unsafe { x86::single::<x86_fetch::Yuyv>(img, taps, g, out) },
+        #[cfg(target_arch = "x86_64")]
+        (Kind::Sse41, Nv12) => unsafe { x86::single::<x86_fetch::Nv12>(img, taps, g, out) },
         #[cfg(target_arch = "aarch64")]
         (Kind::Neon, Rgb24) => neon::single::<neon_fetch::Rgb>(img, taps, g, out),
         #[cfg(target_arch = "aarch64")]
         (Kind::Neon, Yuyv) => neon::single::<neon_fetch::Yuyv>(img, taps, g, out),
+        #[cfg(target_arch = "aarch64")]
+        (Kind::Neon, Nv12) => neon::single::<neon_fetch::Nv12>(img, taps, g, out),
         _ => return false,
     }
     true
@@ -91,7 +95,7 @@ pub(crate) fn dual(
     out: &mut [u8],
     acc: &mut PairAcc,
 ) -> bool {
-    use InputFormat::{Rgb24, Yuyv};
+    use InputFormat::{Nv12, Rgb24, Yuyv};
     if a.format != b.format {
         return false;
     }
@@ -101,10 +105,14 @@ pub(crate) fn dual(
         (Kind::Sse41, Rgb24) => unsafe { x86::dual::<x86_fetch::Rgb>(a, b, taps, gains, out, acc) },
         #[cfg(target_arch = "x86_64")]
         (Kind::Sse41, Yuyv) => unsafe { x86::dual::<x86_fetch::Yuyv>(a, b, taps, gains, out, acc) },
+        #[cfg(target_arch = "x86_64")]
+        (Kind::Sse41, Nv12) => unsafe { x86::dual::<x86_fetch::Nv12>(a, b, taps, gains, out, acc) },
         #[cfg(target_arch = "aarch64")]
         (Kind::Neon, Rgb24) => neon::dual::<neon_fetch::Rgb>(a, b, taps, gains, out, acc),
         #[cfg(target_arch = "aarch64")]
         (Kind::Neon, Yuyv) => neon::dual::<neon_fetch::Yuyv>(a, b, taps, gains, out, acc),
+        #[cfg(target_arch = "aarch64")]
+        (Kind::Neon, Nv12) => neon::dual::<neon_fetch::Nv12>(a, b, taps, gains, out, acc),
         _ => return false,
     }
     true

@@ -20,6 +20,8 @@ pub(super) trait Fetch {
 pub(super) struct Rgb;
 #[derive(Debug)]
 pub(super) struct Yuyv;
+#[derive(Debug)]
+pub(super) struct Nv12;
 
 /// The two 8-byte row loads at `off` and `off + stride` (top in bytes 0..8,
 /// bottom in 8..16); None where they would run past the frame.
@@ -106,6 +108,45 @@ impl Fetch for Yuyv {
                 t.fy().into(),
             )),
         }
+    }
+}
+
+/// Y U V of the pixel and of its right neighbour, for an even / odd x, from
+/// 4-byte loads at the Y of both rows and at the UV pair of x in both
+/// chroma rows (bytes 0..4, 4..8, 8..12, 12..16).
+static NV12_PICK: [[[u8; 8]; 2]; 2] = [
+    [[0, 8, 9, Z, 4, 12, 13, Z], [1, 8, 9, Z, 5, 12, 13, Z]],
+    [[0, 8, 9, Z, 4, 12, 13, Z], [1, 10, 11, Z, 5, 14, 15, Z]],
+];
+
+impl Fetch for Nv12 {
+    #[inline(always)]
+    fn sample(img: &InputImage<'_>, t: Tap) -> uint32x4_t {
+        let (x, y, s) = (usize::from(t.x()), usize::from(t.y()), img.stride);
+        let uv = s * img.height as usize + (x & !1);
+        let offs = [
+            y * s + x,
+            (y + 1) * s + x,
+            uv + y / 2 * s,
+            uv + y.div_ceil(2) * s,
+        ];
+        if offs[3] + 4 > img.data.len() {
+            return lanes(format::Nv12::sample(
+                img,
+                x,
+                y,
+                t.fx().into(),
+                t.fy().into(),
+            ));
+        }
+        let p = img.data.as_ptr();
+        // SAFETY: NEON is in the aarch64 baseline; the last offset is the
+        // largest, so all four 4-byte loads are inside `img.data`.
+        let rows = unsafe {
+            let words = offs.map(|o| p.add(o).cast::<u32>().read_unaligned());
+            vreinterpretq_u8_u32(vld1q_u32(words.as_ptr()))
+        };
+        to_rgb(bilinear(rows, &NV12_PICK[x & 1], t))
     }
 }
 

@@ -30,13 +30,23 @@ fn cams(fmt: InputFormat) -> Cams {
     match fmt {
         // YUYV needs even widths; 2 bytes per pixel.
         InputFormat::Yuyv => [(18, 9, 36), (8, 5, 24), (34, 12, 68)],
+        // NV12 needs even sizes; 1 byte per pixel and row.
+        InputFormat::Nv12 => [(18, 10, 18), (8, 6, 13), (34, 12, 34)],
         _ => [(17, 9, 51), (8, 5, 40), (33, 12, 99)],
     }
 }
 
-fn frames(rng: &mut Rng, cams: &Cams) -> Vec<Vec<u8>> {
+fn frame_len(fmt: InputFormat, (_, h, s): (u32, u32, usize)) -> usize {
+    fmt.frame_len(s, h)
+}
+
+fn frames(rng: &mut Rng, fmt: InputFormat, cams: &Cams) -> Vec<Vec<u8>> {
     cams.iter()
-        .map(|&(_, h, s)| (0..s * h as usize).map(|_| rng.below(256) as u8).collect())
+        .map(|&c| {
+            (0..frame_len(fmt, c))
+                .map(|_| rng.below(256) as u8)
+                .collect()
+        })
         .collect()
 }
 
@@ -134,7 +144,7 @@ fn stitch(isa: Isa, fmt: InputFormat, lut: &Lut, frames: &[Vec<u8>], gains: &[u3
     (rgb, mask, acc)
 }
 
-const FORMATS: [InputFormat; 2] = [InputFormat::Rgb24, InputFormat::Yuyv];
+const FORMATS: [InputFormat; 3] = [InputFormat::Rgb24, InputFormat::Yuyv, InputFormat::Nv12];
 
 #[test]
 fn simd_matches_scalar_bytes_and_sums() {
@@ -148,7 +158,7 @@ fn simd_matches_scalar_bytes_and_sums() {
         let cams = cams(fmt);
         for gains in [[256, 256, 256], [300, 200, 256], [1024, 64, 511]] {
             for _ in 0..20 {
-                let (lut, frames) = (lut(&mut rng, &cams), frames(&mut rng, &cams));
+                let (lut, frames) = (lut(&mut rng, &cams), frames(&mut rng, fmt, &cams));
                 let want = stitch(Isa::SCALAR, fmt, &lut, &frames, &gains);
                 let got = stitch(isa, fmt, &lut, &frames, &gains);
                 let what = format!("{} {fmt:?} gains {gains:?}", isa.name());
@@ -167,11 +177,11 @@ fn saturated_and_black_sources_stay_exact() {
     for fmt in FORMATS {
         let cams = cams(fmt);
         let lut = lut(&mut rng, &cams);
-        // For YUYV these bytes also drive the colour conversion to both clamps.
+        // For YUYV and NV12 these bytes also drive the colour conversion to both clamps.
         for fill in [0u8, 255] {
             let frames: Vec<Vec<u8>> = cams
                 .iter()
-                .map(|&(_, h, s)| vec![fill; s * h as usize])
+                .map(|&c| vec![fill; frame_len(fmt, c)])
                 .collect();
             let gains = [1024, 1024, 256];
             let got = stitch(isa, fmt, &lut, &frames, &gains);

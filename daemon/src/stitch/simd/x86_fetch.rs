@@ -23,6 +23,8 @@ pub(super) trait Fetch {
 pub(super) struct Rgb;
 #[derive(Debug)]
 pub(super) struct Yuyv;
+#[derive(Debug)]
+pub(super) struct Nv12;
 
 /// The two 8-byte row loads at `off` and `off + stride`; None where they
 /// would run past the frame (its last pixels).
@@ -111,6 +113,47 @@ impl Fetch for Yuyv {
             };
             let pairs = _mm_loadu_si128(YUYV_PAIRS[x & 1].as_ptr().cast());
             to_rgb(bilinear(v, pairs, t))
+        }
+    }
+}
+
+/// (left, right) pairs of Y, U, V for a pixel at an even / odd x, from
+/// 4-byte loads at the Y of both rows and at the UV pair of x in both
+/// chroma rows (bytes 0..4, 4..8, 8..12, 12..16).
+static NV12_PAIRS: [[i8; 16]; 2] = [
+    [0, 1, 4, 5, 8, 8, 12, 12, 9, 9, 13, 13, -1, -1, -1, -1],
+    [0, 1, 4, 5, 8, 10, 12, 14, 9, 11, 13, 15, -1, -1, -1, -1],
+];
+
+impl Fetch for Nv12 {
+    #[inline(always)]
+    unsafe fn sample(img: &InputImage<'_>, t: Tap) -> __m128i {
+        let (x, y, s) = (usize::from(t.x()), usize::from(t.y()), img.stride);
+        let uv = s * img.height as usize + (x & !1);
+        let offs = [
+            y * s + x,
+            (y + 1) * s + x,
+            uv + y / 2 * s,
+            uv + y.div_ceil(2) * s,
+        ];
+        // Chroma rows of y and y + 1: y / 2 and (y + 1) / 2 = y.div_ceil(2).
+        // SAFETY: SSE4.1 per the caller; the last offset is the largest, so
+        // all four 4-byte loads are inside `img.data`; the pair table is 16
+        // bytes per entry.
+        unsafe {
+            if offs[3] + 4 > img.data.len() {
+                return lanes(format::Nv12::sample(
+                    img,
+                    x,
+                    y,
+                    t.fx().into(),
+                    t.fy().into(),
+                ));
+            }
+            let p = img.data.as_ptr();
+            let [a, b, c, d] = offs.map(|o| p.add(o).cast::<i32>().read_unaligned());
+            let pairs = _mm_loadu_si128(NV12_PAIRS[x & 1].as_ptr().cast());
+            to_rgb(bilinear(_mm_setr_epi32(a, b, c, d), pairs, t))
         }
     }
 }
