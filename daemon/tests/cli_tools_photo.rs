@@ -213,6 +213,36 @@ fn calibrate_recovers_injected_errors_and_keeps_a_featureless_rig() {
     };
     assert_eq!(strip(&written), strip(&original));
 
+    // Full SURF descriptors (--oriented) calibrate the same rig.
+    let oriented = dir.path().join("oriented.toml");
+    let o = halo(&[
+        "calibrate".as_ref(),
+        "--airframe".as_ref(),
+        af_path.as_os_str(),
+        "--recording".as_ref(),
+        rec.as_os_str(),
+        "--frame".as_ref(),
+        "1".as_ref(),
+        "--oriented".as_ref(),
+        "--out".as_ref(),
+        oriented.as_os_str(),
+    ]);
+    assert_eq!(code(&o), 0);
+    assert_eq!(
+        stdout(&o).matches(": accepted (").count(),
+        5,
+        "{}",
+        stdout(&o)
+    );
+    let cal = halo_config::load(&oriented).unwrap();
+    for (c, t) in cal.cameras.iter().zip(&truth) {
+        let (e, t) = (c.extrinsics, t.extrinsics());
+        let err = (e.yaw_deg - t.yaw_deg)
+            .abs()
+            .max((e.pitch_deg - t.pitch_deg).abs());
+        assert!(err < 0.2, "oriented: remaining error {err:.3}°");
+    }
+
     // Frame set 0 is flat grey: every pair rejected, the file kept as it is.
     let kept = dir.path().join("kept.toml");
     let o = halo(&[

@@ -8,7 +8,7 @@
 
 mod stitch_common;
 
-use halo::stitch::calib::{calibrate, CalibrateParams, PairOutcome};
+use halo::stitch::calib::{calibrate, CalibrateParams, Orientation, PairOutcome};
 use halo::stitch::{CameraModel, InputFormat, InputImage, PanoramaMapping, Stitcher};
 use stitch_common::*;
 
@@ -156,7 +156,7 @@ fn calibrate_recovers_injected_errors_from_real_photo_frames() {
     for p in &report.pairs {
         eprintln!("pair {}-{}: {:?}", p.a, p.b, p.outcome);
     }
-    let sol = report.solution.expect("pairs accepted");
+    let sol = report.solution.clone().expect("pairs accepted");
     for (r0, r1) in sol.before.iter().zip(&sol.after) {
         eprintln!(
             "pair {}-{}: {:.2} px / {:.3}° -> {:.2} px / {:.3}°",
@@ -183,6 +183,56 @@ fn calibrate_recovers_injected_errors_from_real_photo_frames() {
         .iter()
         .all(|p| matches!(p.outcome, PairOutcome::Accepted { .. })));
     assert!(worst < 0.2, "worst remaining error {worst:.3}°");
+
+    // Full SURF (descriptors at the Haar-wavelet orientation) recovers the
+    // same errors; the figures beside upright ones go in the stitch README.
+    let oriented = CalibrateParams {
+        orientation: Orientation::Dominant,
+        ..CalibrateParams::default()
+    };
+    let report_o = calibrate(&config, &map, &inputs, &oriented).unwrap();
+    let inliers = |r: &halo::stitch::calib::CalibrationReport| -> Vec<(usize, usize)> {
+        r.pairs
+            .iter()
+            .map(|p| match p.outcome {
+                PairOutcome::Accepted {
+                    matches, inliers, ..
+                } => (matches, inliers),
+                PairOutcome::Rejected { matches, .. } => (matches, 0),
+            })
+            .collect()
+    };
+    eprintln!(
+        "(matches, inliers) per pair: upright {:?}",
+        inliers(&report)
+    );
+    eprintln!(
+        "(matches, inliers) per pair: oriented {:?}",
+        inliers(&report_o)
+    );
+    assert!(report_o
+        .pairs
+        .iter()
+        .all(|p| matches!(p.outcome, PairOutcome::Accepted { .. })));
+    let sol_o = report_o.solution.expect("pairs accepted");
+    let worst_o = sol_o
+        .extrinsics
+        .iter()
+        .zip(&truth)
+        .flat_map(|(e, t)| {
+            let t = t.extrinsics();
+            [
+                e.yaw_deg - t.yaw_deg,
+                e.pitch_deg - t.pitch_deg,
+                e.roll_deg - t.roll_deg,
+            ]
+        })
+        .fold(0.0f64, |a, v| a.max(v.abs()));
+    eprintln!("worst remaining error: upright {worst:.3}°, oriented {worst_o:.3}°");
+    assert!(
+        worst_o < 0.2,
+        "oriented: worst remaining error {worst_o:.3}°"
+    );
 
     // A camera that sees nothing (flat frame): its pairs are rejected and
     // reported, never used, and the others are still corrected.

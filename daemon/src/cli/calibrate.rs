@@ -1,4 +1,4 @@
-//! `halo calibrate --airframe FILE --recording REC [--frame N] [--out FILE]`:
+//! `halo calibrate --airframe FILE --recording REC [--frame N] [--oriented] [--out FILE]`:
 //! refine the cameras' yaw/pitch/roll from image features of one frame set
 //! (given, or the best of the first few),
 //! print the residuals, and write the airframe file with the new angles
@@ -11,7 +11,8 @@ use super::tool_io::{
 };
 use crate::exit;
 use crate::stitch::calib::{
-    calibrate, update_extrinsics, CalibrateError, CalibrateParams, CalibrationReport, PairOutcome,
+    calibrate, update_extrinsics, CalibrateError, CalibrateParams, CalibrationReport, Orientation,
+    PairOutcome,
 };
 use crate::stitch::{CameraModel, InputFormat, InputImage, PanoramaMapping};
 use halo_config::Airframe;
@@ -33,6 +34,11 @@ pub struct CalibrateArgs {
     /// How many leading frame sets to try when `--frame` is not given.
     #[arg(long, default_value_t = 10)]
     pub search: usize,
+    /// Orient descriptors to their dominant Haar-wavelet direction (full
+    /// SURF), for rigs whose neighbouring cameras differ in roll. Default:
+    /// upright descriptors, the more distinctive for a level ring.
+    #[arg(long)]
+    pub oriented: bool,
     /// Write the updated airframe file here (may be the input file). Without
     /// it, print what would change and write nothing.
     #[arg(long)]
@@ -75,6 +81,7 @@ fn calibrate_set(
     models: &[CameraModel],
     map: &PanoramaMapping,
     set: DecodedSet,
+    params: &CalibrateParams,
 ) -> Result<CalibrationReport, u8> {
     // A camera missing from the set gets a black frame: no features, so its
     // pairs are rejected and it keeps its configured pose.
@@ -99,7 +106,7 @@ fn calibrate_set(
         .zip(&frames)
         .map(|(c, f)| InputImage::packed(InputFormat::Rgb24, c.width, c.height, f))
         .collect();
-    calibrate(models, map, &inputs, &CalibrateParams::default()).map_err(|e| {
+    calibrate(models, map, &inputs, params).map_err(|e| {
         eprintln!("halo calibrate: frame set {}: {e}", set.index);
         match e {
             CalibrateError::Stitch(_) => exit::CONFIG,
@@ -128,11 +135,19 @@ pub fn main(args: CalibrateArgs) -> u8 {
         Ok(s) => s,
         Err(e) => return report_frame_set_error("calibrate", &e),
     };
+    let params = CalibrateParams {
+        orientation: if args.oriented {
+            Orientation::Dominant
+        } else {
+            Orientation::Upright
+        },
+        ..CalibrateParams::default()
+    };
     let tried = sets.len();
     let mut best: Option<(u32, CalibrationReport)> = None;
     for set in sets {
         let index = set.index;
-        let report = match calibrate_set(&af, &models, &map, set) {
+        let report = match calibrate_set(&af, &models, &map, set, &params) {
             Ok(r) => r,
             Err(code) => return code,
         };

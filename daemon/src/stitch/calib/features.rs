@@ -1,11 +1,9 @@
-//! SURF-style interest points: Hessian determinant from box filters on an
+//! SURF interest points: Hessian determinant from box filters on an
 //! integral image, `det(H) = Dxx·Dyy − (0.9·Dxy)²`, non-maximum suppression
-//! over space and scale, and a 64-d descriptor of Haar-wavelet responses.
-//!
-//! Documented alternative to full SURF: the descriptor is upright (U-SURF, no
-//! Haar-wavelet orientation). Neighbouring cameras of a ring share their roll
-//! to within a few degrees, which upright descriptors tolerate, and skipping
-//! the orientation makes them both faster and more distinctive here.
+//! over space and scale, and a 64-d descriptor of Haar-wavelet responses
+//! (`descriptor.rs`), upright (U-SURF) or at the Haar-wavelet orientation.
+
+use super::descriptor::{describe, dominant_orientation, Orientation};
 
 /// A single-channel float image.
 #[derive(Debug, Clone, PartialEq)]
@@ -38,10 +36,12 @@ pub struct Feature {
     /// SURF scale σ = 1.2 · filter size / 9.
     pub scale: f64,
     pub response: f64,
+    /// Descriptor orientation in radians (0 for upright descriptors).
+    pub angle: f64,
     pub descriptor: [f32; 64],
 }
 
-struct Integral {
+pub(super) struct Integral {
     w: usize,
     h: usize,
     s: Vec<f64>,
@@ -87,7 +87,7 @@ impl Integral {
     }
 
     /// Haar wavelet responses (dx, dy) of side `s` centred at (x, y).
-    fn haar(&self, x: i64, y: i64, s: i64) -> (f64, f64) {
+    pub(super) fn haar(&self, x: i64, y: i64, s: i64) -> (f64, f64) {
         let h = s / 2;
         let dx = self.sum(x, y - h, h, s) - self.sum(x - h, y - h, h, s);
         let dy = self.sum(x - h, y, s, h) - self.sum(x - h, y - h, s, h);
@@ -101,7 +101,12 @@ const LOBES: [i64; 5] = [3, 5, 7, 9, 13];
 /// Detects up to `max_features` interest points with response above
 /// `threshold` and describes them. Responses are normalised by filter area,
 /// so on 0..255 images textured detail scores a few units (2 works well).
-pub fn detect(img: &GrayImage, threshold: f64, max_features: usize) -> Vec<Feature> {
+pub fn detect(
+    img: &GrayImage,
+    threshold: f64,
+    max_features: usize,
+    orientation: Orientation,
+) -> Vec<Feature> {
     let ii = Integral::new(img);
     let (w, h) = (img.width as i64, img.height as i64);
     let maps: Vec<Vec<f64>> = LOBES
@@ -116,9 +121,14 @@ pub fn detect(img: &GrayImage, threshold: f64, max_features: usize) -> Vec<Featu
     let mut found = Vec::new();
     for si in 1..LOBES.len() - 1 {
         let l = LOBES[si];
-        // Keep the whole descriptor window (±10σ plus the wavelet) inside.
+        // Keep the whole descriptor window (±10σ plus the wavelet, ±√2 · 10σ
+        // when rotated) inside.
         let sigma = 1.2 * (3 * l) as f64 / 9.0;
-        let margin = (12.0 * sigma).ceil() as i64 + 1;
+        let reach = match orientation {
+            Orientation::Upright => 12.0,
+            Orientation::Dominant => 15.5,
+        };
+        let margin = (reach * sigma).ceil() as i64 + 1;
         for y in margin..h - margin {
             for x in margin..w - margin {
                 let v = maps[si][(y * w + x) as usize];
@@ -143,40 +153,21 @@ pub fn detect(img: &GrayImage, threshold: f64, max_features: usize) -> Vec<Featu
     found.truncate(max_features);
     found
         .into_iter()
-        .map(|(x, y, sigma, v)| Feature {
-            x: x as f64,
-            y: y as f64,
-            scale: sigma,
-            response: v,
-            descriptor: describe(&ii, x, y, sigma),
+        .map(|(x, y, sigma, v)| {
+            let angle = match orientation {
+                Orientation::Upright => 0.0,
+                Orientation::Dominant => dominant_orientation(&ii, x, y, sigma),
+            };
+            Feature {
+                x: x as f64,
+                y: y as f64,
+                scale: sigma,
+                response: v,
+                angle,
+                descriptor: describe(&ii, x, y, sigma, angle),
+            }
         })
         .collect()
-}
-
-/// Upright 64-d SURF descriptor: 4 × 4 subregions of 5 × 5 samples spaced σ,
-/// each contributing Σdx, Σdy, Σ|dx|, Σ|dy| of Gaussian-weighted Haar responses.
-fn describe(ii: &Integral, x: i64, y: i64, sigma: f64) -> [f32; 64] {
-    let mut d = [0.0f64; 64];
-    let s = ((2.0 * sigma).round() as i64).max(2) & !1;
-    let g = 3.3 * sigma;
-    for i in 0..20 {
-        for j in 0..20 {
-            let (ox, oy) = ((i as f64 - 9.5) * sigma, (j as f64 - 9.5) * sigma);
-            let (px, py) = (
-                (x as f64 + ox).round() as i64,
-                (y as f64 + oy).round() as i64,
-            );
-            let wgt = (-(ox * ox + oy * oy) / (2.0 * g * g)).exp();
-            let (dx, dy) = ii.haar(px, py, s);
-            let k = ((j / 5) * 4 + i / 5) * 4;
-            d[k] += wgt * dx;
-            d[k + 1] += wgt * dy;
-            d[k + 2] += wgt * dx.abs();
-            d[k + 3] += wgt * dy.abs();
-        }
-    }
-    let n = d.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-12);
-    d.map(|v| (v / n) as f32)
 }
 
 #[cfg(test)]
@@ -201,7 +192,7 @@ mod tests {
 
     #[test]
     fn finds_a_blob_at_its_centre_and_scale() {
-        let f = detect(&blob_image(47.0, 51.0, 3.0), 10.0, 5);
+        let f = detect(&blob_image(47.0, 51.0, 3.0), 10.0, 5, Orientation::Upright);
         assert!(!f.is_empty());
         assert!(
             (f[0].x - 47.0).abs() <= 1.0 && (f[0].y - 51.0).abs() <= 1.0,
@@ -230,6 +221,7 @@ mod tests {
             height: 64,
             data: vec![100.0; 64 * 64],
         };
-        assert!(detect(&img, 1.0, 10).is_empty());
+        assert!(detect(&img, 1.0, 10, Orientation::Upright).is_empty());
+        assert!(detect(&img, 1.0, 10, Orientation::Dominant).is_empty());
     }
 }

@@ -1,10 +1,11 @@
 //! Rig calibration core (pure functions). Done: pairwise model estimation
 //! (RANSAC homography with the position-weighted error, validity test,
 //! affine fallback), the joint ring solve from the accepted pairs'
-//! matches, a SURF-style detector with upright descriptors and k-d tree
-//! matching with the ratio test.
+//! matches, a SURF detector with upright or oriented descriptors and k-d
+//! tree matching with the ratio test.
 
 pub mod airframe_text;
+mod descriptor;
 pub mod features;
 pub mod kdtree;
 mod linalg;
@@ -13,6 +14,7 @@ pub mod pipeline;
 pub mod ring;
 
 pub use airframe_text::{update_extrinsics, AirframeTextError};
+pub use descriptor::Orientation;
 pub use features::{detect, Feature, GrayImage};
 pub use kdtree::{match_descriptors, KdTree};
 pub use pair::{

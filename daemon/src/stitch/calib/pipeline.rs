@@ -7,6 +7,7 @@
 //! matched, and a pairwise model estimated; the inliers, traced back to
 //! camera pixels through the configured models, feed the joint ring solve.
 
+use super::descriptor::Orientation;
 use super::features::{detect, GrayImage};
 use super::kdtree::match_descriptors;
 use super::pair::{estimate_pair, Match, ModelKind, PairRejection, RansacParams};
@@ -22,6 +23,7 @@ pub struct CalibrateParams {
     pub max_features: usize,
     pub ratio: f32,
     pub ransac: RansacParams,
+    pub orientation: Orientation,
 }
 
 impl Default for CalibrateParams {
@@ -31,6 +33,7 @@ impl Default for CalibrateParams {
             max_features: 1500,
             ratio: 0.75,
             ransac: RansacParams::default(),
+            orientation: Orientation::Upright,
         }
     }
 }
@@ -182,14 +185,24 @@ pub fn calibrate(
             let r = win.row0 + f.y as usize;
             cov[r * w + c] & (1 << a) != 0 && cov[r * w + c] & (1 << b) != 0
         };
-        let fa: Vec<_> = detect(&crop(wa, w, &win), p.hessian_threshold, p.max_features)
-            .into_iter()
-            .filter(in_overlap)
-            .collect();
-        let fb: Vec<_> = detect(&crop(wb, w, &win), p.hessian_threshold, p.max_features)
-            .into_iter()
-            .filter(in_overlap)
-            .collect();
+        let fa: Vec<_> = detect(
+            &crop(wa, w, &win),
+            p.hessian_threshold,
+            p.max_features,
+            p.orientation,
+        )
+        .into_iter()
+        .filter(in_overlap)
+        .collect();
+        let fb: Vec<_> = detect(
+            &crop(wb, w, &win),
+            p.hessian_threshold,
+            p.max_features,
+            p.orientation,
+        )
+        .into_iter()
+        .filter(in_overlap)
+        .collect();
         let da: Vec<[f32; 64]> = fa.iter().map(|f| f.descriptor).collect();
         let db: Vec<[f32; 64]> = fb.iter().map(|f| f.descriptor).collect();
         let pairs: Vec<Match> = match_descriptors(&da, &db, p.ratio)
