@@ -244,7 +244,7 @@ fn main() {
         stn / memcpy_in
     );
     println!(
-        "  nearest-neighbour gather / memcpy(input) = {:.1}x (no remap can go below this)",
+        "  nearest-neighbour gather / memcpy(input) = {:.1}x (a plain per-pixel gather, no arithmetic)",
         floor / memcpy_in
     );
     let _ = (st1_plain, memcpy_out);

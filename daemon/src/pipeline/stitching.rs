@@ -31,6 +31,11 @@ impl Stage for StitchStage {
         let n = cfg.cameras.len();
         let mut stitcher = Stitcher::new(&cfg.cameras, &cfg.panorama, self.threads)
             .map_err(|e| err(StageErrorKind::Setup)(&e))?;
+        tracing::info!(
+            kernels = stitcher.kernels(),
+            threads = stitcher.threads(),
+            "stitcher ready"
+        );
         let bus = FrameBus::new(&self.frames).map_err(|e| err(StageErrorKind::Device)(&e))?;
         let mut subs = Vec::with_capacity(n);
         for i in 0..n {
