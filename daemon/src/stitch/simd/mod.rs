@@ -4,6 +4,7 @@
 //! scalar kernels stay the reference and the fallback (GREY, overlaps of
 //! two cameras with different formats, other CPUs).
 
+mod lanes;
 #[cfg(target_arch = "aarch64")]
 mod neon;
 #[cfg(target_arch = "aarch64")]

@@ -3,7 +3,8 @@
 //! each; table lookups pick each channel's left and right bytes, widening
 //! multiply-adds do the horizontal then the vertical pass.
 
-use crate::stitch::format::{self, InputImage, Sampler, FRAC_BITS, FRAC_ONE};
+use super::lanes::{nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch};
+use crate::stitch::format::{self, InputImage, FRAC_BITS, FRAC_ONE};
 use crate::stitch::lut::Tap;
 use std::arch::aarch64::*;
 
@@ -11,10 +12,6 @@ const SHIFT: i32 = 2 * FRAC_BITS as i32;
 const ONE: u32 = FRAC_ONE;
 /// Table index that reads as zero.
 const Z: u8 = 255;
-
-pub(super) trait Fetch {
-    fn sample(img: &InputImage<'_>, t: Tap) -> uint32x4_t;
-}
 
 #[derive(Debug)]
 pub(super) struct Rgb;
@@ -70,19 +67,12 @@ fn lanes([r, g, b]: [u8; 3]) -> uint32x4_t {
 /// r0 g0 b0 | r1 g1 b1 of both rows.
 static RGB_PICK: [[u8; 8]; 2] = [[0, 1, 2, Z, 8, 9, 10, Z], [3, 4, 5, Z, 11, 12, 13, Z]];
 
-impl Fetch for Rgb {
+impl Fetch<uint32x4_t> for Rgb {
     #[inline(always)]
-    fn sample(img: &InputImage<'_>, t: Tap) -> uint32x4_t {
-        let (x, y) = (usize::from(t.x()), usize::from(t.y()));
-        match rows(img, y * img.stride + x * 3) {
+    unsafe fn sample(img: &InputImage<'_>, t: Tap) -> uint32x4_t {
+        match rows(img, rgb_offset(img, t)) {
             Some(v) => bilinear(v, &RGB_PICK, t),
-            None => lanes(format::Rgb24::sample(
-                img,
-                x,
-                y,
-                t.fx().into(),
-                t.fy().into(),
-            )),
+            None => lanes(scalar::<format::Rgb24>(img, t)),
         }
     }
 }
@@ -94,19 +84,12 @@ static YUYV_PICK: [[[u8; 8]; 2]; 2] = [
     [[2, 1, 3, Z, 10, 9, 11, Z], [4, 5, 7, Z, 12, 13, 15, Z]],
 ];
 
-impl Fetch for Yuyv {
+impl Fetch<uint32x4_t> for Yuyv {
     #[inline(always)]
-    fn sample(img: &InputImage<'_>, t: Tap) -> uint32x4_t {
-        let (x, y) = (usize::from(t.x()), usize::from(t.y()));
-        match rows(img, y * img.stride + (x & !1) * 2) {
-            Some(v) => to_rgb(bilinear(v, &YUYV_PICK[x & 1], t)),
-            None => lanes(format::Yuyv::sample(
-                img,
-                x,
-                y,
-                t.fx().into(),
-                t.fy().into(),
-            )),
+    unsafe fn sample(img: &InputImage<'_>, t: Tap) -> uint32x4_t {
+        match rows(img, yuyv_offset(img, t)) {
+            Some(v) => to_rgb(bilinear(v, &YUYV_PICK[usize::from(t.x()) & 1], t)),
+            None => lanes(scalar::<format::Yuyv>(img, t)),
         }
     }
 }
@@ -119,25 +102,12 @@ static NV12_PICK: [[[u8; 8]; 2]; 2] = [
     [[0, 8, 9, Z, 4, 12, 13, Z], [1, 10, 11, Z, 5, 14, 15, Z]],
 ];
 
-impl Fetch for Nv12 {
+impl Fetch<uint32x4_t> for Nv12 {
     #[inline(always)]
-    fn sample(img: &InputImage<'_>, t: Tap) -> uint32x4_t {
-        let (x, y, s) = (usize::from(t.x()), usize::from(t.y()), img.stride);
-        let uv = s * img.height as usize + (x & !1);
-        let offs = [
-            y * s + x,
-            (y + 1) * s + x,
-            uv + y / 2 * s,
-            uv + y.div_ceil(2) * s,
-        ];
+    unsafe fn sample(img: &InputImage<'_>, t: Tap) -> uint32x4_t {
+        let offs = nv12_offsets(img, t);
         if offs[3] + 4 > img.data.len() {
-            return lanes(format::Nv12::sample(
-                img,
-                x,
-                y,
-                t.fx().into(),
-                t.fy().into(),
-            ));
+            return lanes(scalar::<format::Nv12>(img, t));
         }
         let p = img.data.as_ptr();
         // SAFETY: NEON is in the aarch64 baseline; the last offset is the
@@ -146,7 +116,7 @@ impl Fetch for Nv12 {
             let words = offs.map(|o| p.add(o).cast::<u32>().read_unaligned());
             vreinterpretq_u8_u32(vld1q_u32(words.as_ptr()))
         };
-        to_rgb(bilinear(rows, &NV12_PICK[x & 1], t))
+        to_rgb(bilinear(rows, &NV12_PICK[usize::from(t.x()) & 1], t))
     }
 }
 

@@ -4,7 +4,8 @@
 //! byte pairs for `pmaddubsw` (horizontal pass), which leaves (top, bottom)
 //! word pairs for `pmaddwd` (vertical pass).
 
-use crate::stitch::format::{self, InputImage, Sampler, FRAC_BITS, FRAC_ONE};
+use super::lanes::{nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch};
+use crate::stitch::format::{self, InputImage, FRAC_BITS, FRAC_ONE};
 use crate::stitch::lut::Tap;
 use std::arch::x86_64::*;
 
@@ -12,12 +13,6 @@ use std::arch::x86_64::*;
 const _: () = assert!(FRAC_ONE <= 127);
 const SHIFT: i32 = 2 * FRAC_BITS as i32;
 const ONE: i32 = FRAC_ONE as i32;
-
-pub(super) trait Fetch {
-    /// # Safety
-    /// The CPU must support SSE4.1.
-    unsafe fn sample(img: &InputImage<'_>, t: Tap) -> __m128i;
-}
 
 #[derive(Debug)]
 pub(super) struct Rgb;
@@ -67,20 +62,13 @@ unsafe fn lanes([r, g, b]: [u8; 3]) -> __m128i {
     unsafe { _mm_setr_epi32(i32::from(r), i32::from(g), i32::from(b), 0) }
 }
 
-impl Fetch for Rgb {
+impl Fetch<__m128i> for Rgb {
     #[inline(always)]
     unsafe fn sample(img: &InputImage<'_>, t: Tap) -> __m128i {
-        let (x, y) = (usize::from(t.x()), usize::from(t.y()));
         // SAFETY: SSE4.1 per the caller.
         unsafe {
-            let Some(v) = rows(img, y * img.stride + x * 3) else {
-                return lanes(format::Rgb24::sample(
-                    img,
-                    x,
-                    y,
-                    t.fx().into(),
-                    t.fy().into(),
-                ));
+            let Some(v) = rows(img, rgb_offset(img, t)) else {
+                return lanes(scalar::<format::Rgb24>(img, t));
             };
             // r0 g0 b0 r1 g1 b1: pairs (r0, r1), (g0, g1), (b0, b1) per row.
             let pairs = _mm_setr_epi8(0, 3, 8, 11, 1, 4, 9, 12, 2, 5, 10, 13, -1, -1, -1, -1);
@@ -96,22 +84,15 @@ static YUYV_PAIRS: [[i8; 16]; 2] = [
     [2, 4, 10, 12, 1, 5, 9, 13, 3, 7, 11, 15, -1, -1, -1, -1],
 ];
 
-impl Fetch for Yuyv {
+impl Fetch<__m128i> for Yuyv {
     #[inline(always)]
     unsafe fn sample(img: &InputImage<'_>, t: Tap) -> __m128i {
-        let (x, y) = (usize::from(t.x()), usize::from(t.y()));
         // SAFETY: SSE4.1 per the caller; the pair table is 16 bytes per entry.
         unsafe {
-            let Some(v) = rows(img, y * img.stride + (x & !1) * 2) else {
-                return lanes(format::Yuyv::sample(
-                    img,
-                    x,
-                    y,
-                    t.fx().into(),
-                    t.fy().into(),
-                ));
+            let Some(v) = rows(img, yuyv_offset(img, t)) else {
+                return lanes(scalar::<format::Yuyv>(img, t));
             };
-            let pairs = _mm_loadu_si128(YUYV_PAIRS[x & 1].as_ptr().cast());
+            let pairs = _mm_loadu_si128(YUYV_PAIRS[usize::from(t.x()) & 1].as_ptr().cast());
             to_rgb(bilinear(v, pairs, t))
         }
     }
@@ -125,34 +106,20 @@ static NV12_PAIRS: [[i8; 16]; 2] = [
     [0, 1, 4, 5, 8, 10, 12, 14, 9, 11, 13, 15, -1, -1, -1, -1],
 ];
 
-impl Fetch for Nv12 {
+impl Fetch<__m128i> for Nv12 {
     #[inline(always)]
     unsafe fn sample(img: &InputImage<'_>, t: Tap) -> __m128i {
-        let (x, y, s) = (usize::from(t.x()), usize::from(t.y()), img.stride);
-        let uv = s * img.height as usize + (x & !1);
-        let offs = [
-            y * s + x,
-            (y + 1) * s + x,
-            uv + y / 2 * s,
-            uv + y.div_ceil(2) * s,
-        ];
-        // Chroma rows of y and y + 1: y / 2 and (y + 1) / 2 = y.div_ceil(2).
+        let offs = nv12_offsets(img, t);
         // SAFETY: SSE4.1 per the caller; the last offset is the largest, so
         // all four 4-byte loads are inside `img.data`; the pair table is 16
         // bytes per entry.
         unsafe {
             if offs[3] + 4 > img.data.len() {
-                return lanes(format::Nv12::sample(
-                    img,
-                    x,
-                    y,
-                    t.fx().into(),
-                    t.fy().into(),
-                ));
+                return lanes(scalar::<format::Nv12>(img, t));
             }
             let p = img.data.as_ptr();
             let [a, b, c, d] = offs.map(|o| p.add(o).cast::<i32>().read_unaligned());
-            let pairs = _mm_loadu_si128(NV12_PAIRS[x & 1].as_ptr().cast());
+            let pairs = _mm_loadu_si128(NV12_PAIRS[usize::from(t.x()) & 1].as_ptr().cast());
             to_rgb(bilinear(_mm_setr_epi32(a, b, c, d), pairs, t))
         }
     }
