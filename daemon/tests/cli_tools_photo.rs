@@ -161,14 +161,21 @@ fn calibrate_recovers_injected_errors_and_keeps_a_featureless_rig() {
     let truth = models_with(&af, &injected);
     let rec = dir.path().join("rig.mcap");
     write_recording(&af, &truth, &src, &rec);
+    // `halo calibrate --airframe A --recording R` plus `extra`.
+    let calibrate = |extra: &[&std::ffi::OsStr]| {
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "calibrate".as_ref(),
+            "--airframe".as_ref(),
+            af_path.as_os_str(),
+            "--recording".as_ref(),
+            rec.as_os_str(),
+        ];
+        args.extend_from_slice(extra);
+        halo(&args)
+    };
 
     let out = dir.path().join("calibrated.toml");
-    let o = halo(&[
-        "calibrate".as_ref(),
-        "--airframe".as_ref(),
-        af_path.as_os_str(),
-        "--recording".as_ref(),
-        rec.as_os_str(),
+    let o = calibrate(&[
         "--frame".as_ref(),
         "1".as_ref(),
         "--out".as_ref(),
@@ -215,12 +222,7 @@ fn calibrate_recovers_injected_errors_and_keeps_a_featureless_rig() {
 
     // Full SURF descriptors (--oriented) calibrate the same rig.
     let oriented = dir.path().join("oriented.toml");
-    let o = halo(&[
-        "calibrate".as_ref(),
-        "--airframe".as_ref(),
-        af_path.as_os_str(),
-        "--recording".as_ref(),
-        rec.as_os_str(),
+    let o = calibrate(&[
         "--frame".as_ref(),
         "1".as_ref(),
         "--oriented".as_ref(),
@@ -245,12 +247,7 @@ fn calibrate_recovers_injected_errors_and_keeps_a_featureless_rig() {
 
     // Frame set 0 is flat grey: every pair rejected, the file kept as it is.
     let kept = dir.path().join("kept.toml");
-    let o = halo(&[
-        "calibrate".as_ref(),
-        "--airframe".as_ref(),
-        af_path.as_os_str(),
-        "--recording".as_ref(),
-        rec.as_os_str(),
+    let o = calibrate(&[
         "--frame".as_ref(),
         "0".as_ref(),
         "--out".as_ref(),
@@ -263,13 +260,7 @@ fn calibrate_recovers_injected_errors_and_keeps_a_featureless_rig() {
     assert_eq!(std::fs::read_to_string(&kept).unwrap(), original);
 
     // Without --frame the textured set is found; without --out nothing is written.
-    let o = halo(&[
-        "calibrate".as_ref(),
-        "--airframe".as_ref(),
-        af_path.as_os_str(),
-        "--recording".as_ref(),
-        rec.as_os_str(),
-    ]);
+    let o = calibrate(&[]);
     assert_eq!(code(&o), 0);
     assert!(
         stdout(&o).contains("frame set 1 (5 of 5 pairs accepted; 2 frame set(s) read)"),

@@ -185,24 +185,14 @@ pub fn calibrate(
             let r = win.row0 + f.y as usize;
             cov[r * w + c] & (1 << a) != 0 && cov[r * w + c] & (1 << b) != 0
         };
-        let fa: Vec<_> = detect(
-            &crop(wa, w, &win),
-            p.hessian_threshold,
-            p.max_features,
-            p.orientation,
-        )
-        .into_iter()
-        .filter(in_overlap)
-        .collect();
-        let fb: Vec<_> = detect(
-            &crop(wb, w, &win),
-            p.hessian_threshold,
-            p.max_features,
-            p.orientation,
-        )
-        .into_iter()
-        .filter(in_overlap)
-        .collect();
+        let features = |warp: &[u8]| -> Vec<super::features::Feature> {
+            let img = crop(warp, w, &win);
+            detect(&img, p.hessian_threshold, p.max_features, p.orientation)
+                .into_iter()
+                .filter(in_overlap)
+                .collect()
+        };
+        let (fa, fb) = (features(wa), features(wb));
         let da: Vec<[f32; 64]> = fa.iter().map(|f| f.descriptor).collect();
         let db: Vec<[f32; 64]> = fb.iter().map(|f| f.descriptor).collect();
         let pairs: Vec<Match> = match_descriptors(&da, &db, p.ratio)
