@@ -34,6 +34,15 @@ pub(super) trait Fetch<V: Lanes> {
     unsafe fn sample(img: &InputImage<'_>, t: Tap) -> V;
 }
 
+/// The source formats with vector samplers (each backend implements
+/// [`Fetch`] for them).
+#[derive(Debug)]
+pub(super) struct Rgb;
+#[derive(Debug)]
+pub(super) struct Yuyv;
+#[derive(Debug)]
+pub(super) struct Nv12;
+
 /// One camera alone over a run.
 ///
 /// # Safety

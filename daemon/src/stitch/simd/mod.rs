@@ -67,17 +67,17 @@ pub(crate) fn single(isa: Isa, img: &InputImage<'_>, taps: &[Tap], g: u32, out: 
     match (isa.0, img.format) {
         // SAFETY: `Kind::Sse41` is only built after run-time detection.
         #[cfg(target_arch = "x86_64")]
-        (Kind::Sse41, Rgb24) => unsafe { x86::single::<x86_fetch::Rgb>(img, taps, g, out) },
+        (Kind::Sse41, Rgb24) => unsafe { x86::single::<lanes::Rgb>(img, taps, g, out) },
         #[cfg(target_arch = "x86_64")]
-        (Kind::Sse41, Yuyv) => unsafe { x86::single::<x86_fetch::Yuyv>(img, taps, g, out) },
+        (Kind::Sse41, Yuyv) => unsafe { x86::single::<lanes::Yuyv>(img, taps, g, out) },
         #[cfg(target_arch = "x86_64")]
-        (Kind::Sse41, Nv12) => unsafe { x86::single::<x86_fetch::Nv12>(img, taps, g, out) },
+        (Kind::Sse41, Nv12) => unsafe { x86::single::<lanes::Nv12>(img, taps, g, out) },
         #[cfg(target_arch = "aarch64")]
-        (Kind::Neon, Rgb24) => neon::single::<neon_fetch::Rgb>(img, taps, g, out),
+        (Kind::Neon, Rgb24) => neon::single::<lanes::Rgb>(img, taps, g, out),
         #[cfg(target_arch = "aarch64")]
-        (Kind::Neon, Yuyv) => neon::single::<neon_fetch::Yuyv>(img, taps, g, out),
+        (Kind::Neon, Yuyv) => neon::single::<lanes::Yuyv>(img, taps, g, out),
         #[cfg(target_arch = "aarch64")]
-        (Kind::Neon, Nv12) => neon::single::<neon_fetch::Nv12>(img, taps, g, out),
+        (Kind::Neon, Nv12) => neon::single::<lanes::Nv12>(img, taps, g, out),
         _ => return false,
     }
     true
@@ -103,17 +103,17 @@ pub(crate) fn dual(
     match (isa.0, a.format) {
         // SAFETY: as in `single`.
         #[cfg(target_arch = "x86_64")]
-        (Kind::Sse41, Rgb24) => unsafe { x86::dual::<x86_fetch::Rgb>(a, b, taps, gains, out, acc) },
+        (Kind::Sse41, Rgb24) => unsafe { x86::dual::<lanes::Rgb>(a, b, taps, gains, out, acc) },
         #[cfg(target_arch = "x86_64")]
-        (Kind::Sse41, Yuyv) => unsafe { x86::dual::<x86_fetch::Yuyv>(a, b, taps, gains, out, acc) },
+        (Kind::Sse41, Yuyv) => unsafe { x86::dual::<lanes::Yuyv>(a, b, taps, gains, out, acc) },
         #[cfg(target_arch = "x86_64")]
-        (Kind::Sse41, Nv12) => unsafe { x86::dual::<x86_fetch::Nv12>(a, b, taps, gains, out, acc) },
+        (Kind::Sse41, Nv12) => unsafe { x86::dual::<lanes::Nv12>(a, b, taps, gains, out, acc) },
         #[cfg(target_arch = "aarch64")]
-        (Kind::Neon, Rgb24) => neon::dual::<neon_fetch::Rgb>(a, b, taps, gains, out, acc),
+        (Kind::Neon, Rgb24) => neon::dual::<lanes::Rgb>(a, b, taps, gains, out, acc),
         #[cfg(target_arch = "aarch64")]
-        (Kind::Neon, Yuyv) => neon::dual::<neon_fetch::Yuyv>(a, b, taps, gains, out, acc),
+        (Kind::Neon, Yuyv) => neon::dual::<lanes::Yuyv>(a, b, taps, gains, out, acc),
         #[cfg(target_arch = "aarch64")]
-        (Kind::Neon, Nv12) => neon::dual::<neon_fetch::Nv12>(a, b, taps, gains, out, acc),
+        (Kind::Neon, Nv12) => neon::dual::<lanes::Nv12>(a, b, taps, gains, out, acc),
         _ => return false,
     }
     true

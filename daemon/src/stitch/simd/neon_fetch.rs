@@ -3,7 +3,7 @@
 //! each; table lookups pick each channel's left and right bytes, widening
 //! multiply-adds do the horizontal then the vertical pass.
 
-use super::lanes::{nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch};
+use super::lanes::{nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch, Nv12, Rgb, Yuyv};
 use crate::stitch::format::{self, InputImage, FRAC_BITS, FRAC_ONE};
 use crate::stitch::lut::Tap;
 use std::arch::aarch64::*;
@@ -12,13 +12,6 @@ const SHIFT: i32 = 2 * FRAC_BITS as i32;
 const ONE: u32 = FRAC_ONE;
 /// Table index that reads as zero.
 const Z: u8 = 255;
-
-#[derive(Debug)]
-pub(super) struct Rgb;
-#[derive(Debug)]
-pub(super) struct Yuyv;
-#[derive(Debug)]
-pub(super) struct Nv12;
 
 /// The two 8-byte row loads at `off` and `off + stride` (top in bytes 0..8,
 /// bottom in 8..16); None where they would run past the frame.

@@ -4,7 +4,7 @@
 //! byte pairs for `pmaddubsw` (horizontal pass), which leaves (top, bottom)
 //! word pairs for `pmaddwd` (vertical pass).
 
-use super::lanes::{nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch};
+use super::lanes::{nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch, Nv12, Rgb, Yuyv};
 use crate::stitch::format::{self, InputImage, FRAC_BITS, FRAC_ONE};
 use crate::stitch::lut::Tap;
 use std::arch::x86_64::*;
@@ -13,13 +13,6 @@ use std::arch::x86_64::*;
 const _: () = assert!(FRAC_ONE <= 127);
 const SHIFT: i32 = 2 * FRAC_BITS as i32;
 const ONE: i32 = FRAC_ONE as i32;
-
-#[derive(Debug)]
-pub(super) struct Rgb;
-#[derive(Debug)]
-pub(super) struct Yuyv;
-#[derive(Debug)]
-pub(super) struct Nv12;
 
 /// The two 8-byte row loads at `off` and `off + stride`; None where they
 /// would run past the frame (its last pixels).
