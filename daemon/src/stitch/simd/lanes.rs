@@ -148,6 +148,13 @@ pub(super) fn scalar<S: Sampler>(img: &InputImage<'_>, t: Tap) -> [u8; 3] {
     S::sample(img, x, y, t.fx().into(), t.fy().into())
 }
 
+/// True when 4-byte loads at all `offs` stay inside `len` bytes. Checked on
+/// the offsets themselves, so memory safety never rests on the LUT.
+#[inline(always)]
+pub(super) fn loads4_fit(offs: &[usize; 4], len: usize) -> bool {
+    offs.iter().all(|&o| o + 4 <= len)
+}
+
 /// Byte offset of an RGB24 tap's top-left source pixel.
 #[inline(always)]
 pub(super) fn rgb_offset(img: &InputImage<'_>, t: Tap) -> usize {
@@ -161,8 +168,7 @@ pub(super) fn yuyv_offset(img: &InputImage<'_>, t: Tap) -> usize {
 }
 
 /// NV12 byte offsets: the Y of the tap's two rows, then the UV pair of its
-/// x in the chroma rows of y and y + 1 (y / 2 and (y + 1) / 2). The last is
-/// the largest.
+/// x in the chroma rows of y and y + 1 (y / 2 and (y + 1) / 2).
 #[inline(always)]
 pub(super) fn nv12_offsets(img: &InputImage<'_>, t: Tap) -> [usize; 4] {
     let (x, y, s) = (usize::from(t.x()), usize::from(t.y()), img.stride);

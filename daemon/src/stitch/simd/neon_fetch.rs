@@ -3,7 +3,9 @@
 //! each; table lookups pick each channel's left and right bytes, widening
 //! multiply-adds do the horizontal then the vertical pass.
 
-use super::lanes::{nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch, Nv12, Rgb, Yuyv};
+use super::lanes::{
+    loads4_fit, nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch, Nv12, Rgb, Yuyv,
+};
 use crate::stitch::format::{self, InputImage, FRAC_BITS, FRAC_ONE};
 use crate::stitch::lut::Tap;
 use std::arch::aarch64::*;
@@ -99,12 +101,12 @@ impl Fetch<uint32x4_t> for Nv12 {
     #[inline(always)]
     unsafe fn sample(img: &InputImage<'_>, t: Tap) -> uint32x4_t {
         let offs = nv12_offsets(img, t);
-        if offs[3] + 4 > img.data.len() {
+        if !loads4_fit(&offs, img.data.len()) {
             return lanes(scalar::<format::Nv12>(img, t));
         }
         let p = img.data.as_ptr();
-        // SAFETY: NEON is in the aarch64 baseline; the last offset is the
-        // largest, so all four 4-byte loads are inside `img.data`.
+        // SAFETY: NEON is in the aarch64 baseline; all four 4-byte loads
+        // are inside `img.data` (checked just above).
         let rows = unsafe {
             let words = offs.map(|o| p.add(o).cast::<u32>().read_unaligned());
             vreinterpretq_u8_u32(vld1q_u32(words.as_ptr()))

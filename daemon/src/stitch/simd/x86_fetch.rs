@@ -4,7 +4,9 @@
 //! byte pairs for `pmaddubsw` (horizontal pass), which leaves (top, bottom)
 //! word pairs for `pmaddwd` (vertical pass).
 
-use super::lanes::{nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch, Nv12, Rgb, Yuyv};
+use super::lanes::{
+    loads4_fit, nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch, Nv12, Rgb, Yuyv,
+};
 use crate::stitch::format::{self, InputImage, FRAC_BITS, FRAC_ONE};
 use crate::stitch::lut::Tap;
 use std::arch::x86_64::*;
@@ -103,11 +105,10 @@ impl Fetch<__m128i> for Nv12 {
     #[inline(always)]
     unsafe fn sample(img: &InputImage<'_>, t: Tap) -> __m128i {
         let offs = nv12_offsets(img, t);
-        // SAFETY: SSE4.1 per the caller; the last offset is the largest, so
-        // all four 4-byte loads are inside `img.data`; the pair table is 16
-        // bytes per entry.
+        // SAFETY: SSE4.1 per the caller; all four 4-byte loads are inside
+        // `img.data` (checked first); the pair table is 16 bytes per entry.
         unsafe {
-            if offs[3] + 4 > img.data.len() {
+            if !loads4_fit(&offs, img.data.len()) {
                 return lanes(scalar::<format::Nv12>(img, t));
             }
             let p = img.data.as_ptr();
