@@ -1,10 +1,10 @@
 //! `cargo bench -p halo --bench stitch`: stitch time for 5 × 640×480 RGB24 →
 //! 2048×512, single- and multi-threaded (and single-threaded with the scalar
 //! kernels, and from YUYV and NV12 frames), beside a memcpy of the same
-//! bytes, a nearest-neighbour gather over the same maps, and OpenCV (`cv2.remap` + weighted blend on the same maps, run by
-//! `stitch_opencv.py` with the Python from `HALO_PYTHON`, else
-//! `.venv/bin/python`, else `python3`). Short on purpose: minimum (and median) of a few
-//! dozen frames.
+//! bytes, a nearest-neighbour gather over the same maps, and OpenCV
+//! (`cv2.remap` + weighted blend on the same maps, run by `stitch_opencv.py`
+//! with the Python from `HALO_PYTHON`, else `.venv/bin/python`, else
+//! `python3`). Short on purpose: minimum (and median) of a few dozen frames.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use halo::stitch::render::{render_camera, SourceImage, SourceProjection};
