@@ -23,10 +23,19 @@ fn bench_json(
     frames: u32,
     extra: &[&std::ffi::OsStr],
 ) -> Value {
+    bench_json_with(&slow_airframe(dir), rec, frames, extra)
+}
+
+fn bench_json_with(
+    airframe: &std::path::Path,
+    rec: &std::path::Path,
+    frames: u32,
+    extra: &[&std::ffi::OsStr],
+) -> Value {
     let out = halo()
         .arg("bench")
         .arg("--airframe")
-        .arg(slow_airframe(dir))
+        .arg(airframe)
         .arg("--recording")
         .arg(rec)
         .args(["--frames", &frames.to_string(), "--json"])
@@ -150,8 +159,28 @@ fn shipped_recording_reaches_the_stitcher_without_heap_allocation() {
         "{} missing: run tests/fixtures/recordings/make-recordings",
         rec.display()
     );
-    let j = bench_json(dir.path(), &rec, 5, &[]);
-    let a = &j["stage_allocs"];
-    assert_eq!(a["capture_per_frame"].as_f64(), Some(0.0), "{j}");
-    assert_eq!(a["stitch_per_set"].as_f64(), Some(0.0), "{j}");
+    // The light student detector leaves the CPU to capture and stitch; the
+    // tally needs more than its 10 warm-up sets stitched while the 3 s
+    // recording plays. A starved run that stitches fewer has no evidence:
+    // it is run again (at most three runs), never counted as a pass.
+    let af = dir.path().join("sim-5cam-student-slow.toml");
+    let base = common::repo("config/airframes/sim-5cam-student.toml");
+    let text = format!(
+        "include = [{:?}]\n[avoidance]\nstale-after-ms = 5000\n",
+        base
+    );
+    std::fs::write(&af, text).unwrap();
+    for run in 1..=3 {
+        let j = bench_json_with(&af, &rec, 5, &[]);
+        let a = &j["stage_allocs"];
+        assert_eq!(a["capture_per_frame"].as_f64(), Some(0.0), "{j}");
+        match a["stitch_per_set"].as_f64() {
+            Some(v) => {
+                assert_eq!(v, 0.0, "{j}");
+                return;
+            }
+            None => eprintln!("run {run}: too few frame sets stitched to count: {j}"),
+        }
+    }
+    panic!("no run stitched enough frame sets to count the stitch thread's allocations");
 }
