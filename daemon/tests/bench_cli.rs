@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
-use common::{halo, slow_airframe};
+use common::{halo, slow_airframe, slow_airframe_of};
 
 use serde_json::Value;
 
@@ -163,13 +163,7 @@ fn shipped_recording_reaches_the_stitcher_without_heap_allocation() {
     // tally needs more than its 10 warm-up sets stitched while the 3 s
     // recording plays. A starved run that stitches fewer has no evidence:
     // it is run again (at most three runs), never counted as a pass.
-    let af = dir.path().join("sim-5cam-student-slow.toml");
-    let base = common::repo("config/airframes/sim-5cam-student.toml");
-    let text = format!(
-        "include = [{:?}]\n[avoidance]\nstale-after-ms = 5000\n",
-        base
-    );
-    std::fs::write(&af, text).unwrap();
+    let af = slow_airframe_of(dir.path(), "sim-5cam-student");
     for run in 1..=3 {
         let j = bench_json_with(&af, &rec, 5, &[]);
         let a = &j["stage_allocs"];

@@ -132,7 +132,13 @@ fn simd_kernels_give_the_scalar_bytes() {
         Stitcher::from_models(models, mapping(720, 180, 15.0, -20.0), opts).unwrap()
     });
     assert_eq!(rigs[1].kernels(), "scalar");
-    eprintln!("kernels under test: {}", rigs[0].kernels());
+    // Where the CPU has them, the SIMD kernels must be the ones under test.
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("sse4.1") {
+        assert_eq!(rigs[0].kernels(), "sse4.1");
+    }
+    #[cfg(target_arch = "aarch64")]
+    assert_eq!(rigs[0].kernels(), "neon");
     let mut frames = render_all(rigs[0].models(), &src);
     for v in frames[1].iter_mut() {
         *v = (f64::from(*v) * 0.7).round() as u8;

@@ -18,8 +18,14 @@ pub fn halo() -> Command {
 /// sim-5cam with the longest allowed stale-after (written into `dir`), so a
 /// loaded machine's slow CPU detector still yields fresh sector maps.
 pub fn slow_airframe(dir: &Path) -> PathBuf {
-    let p = dir.join("sim-5cam-slow.toml");
-    let base = repo("config/airframes/sim-5cam.toml");
+    slow_airframe_of(dir, "sim-5cam")
+}
+
+/// `config/airframes/<name>.toml` with the longest allowed stale-after,
+/// written into `dir` as `<name>-slow.toml`.
+pub fn slow_airframe_of(dir: &Path, name: &str) -> PathBuf {
+    let p = dir.join(format!("{name}-slow.toml"));
+    let base = repo(&format!("config/airframes/{name}.toml"));
     std::fs::write(
         &p,
         format!(

@@ -210,8 +210,8 @@ mod tests {
     #[test]
     fn upright_is_angle_zero() {
         let a = texture(120, 120);
-        assert!(detect(&a, 2.0, 20, Orientation::Upright)
-            .iter()
-            .all(|f| f.angle == 0.0));
+        let f = detect(&a, 2.0, 20, Orientation::Upright);
+        assert!(!f.is_empty());
+        assert!(f.iter().all(|f| f.angle == 0.0));
     }
 }

@@ -148,6 +148,13 @@ pub(super) fn scalar<S: Sampler>(img: &InputImage<'_>, t: Tap) -> [u8; 3] {
     S::sample(img, x, y, t.fx().into(), t.fy().into())
 }
 
+/// True when 8-byte loads at `off` and `off + stride` (a sample's two
+/// source rows) stay inside the frame; false for its last pixels.
+#[inline(always)]
+pub(super) fn rows_fit(img: &InputImage<'_>, off: usize) -> bool {
+    off + img.stride + 8 <= img.data.len()
+}
+
 /// True when 4-byte loads at all `offs` stay inside `len` bytes. Checked on
 /// the offsets themselves, so memory safety never rests on the LUT.
 #[inline(always)]

@@ -4,7 +4,7 @@
 //! multiply-adds do the horizontal then the vertical pass.
 
 use super::lanes::{
-    loads4_fit, nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch, Nv12, Rgb, Yuyv,
+    loads4_fit, nv12_offsets, rgb_offset, rows_fit, scalar, yuyv_offset, Fetch, Nv12, Rgb, Yuyv,
 };
 use crate::stitch::format::{self, InputImage, FRAC_BITS, FRAC_ONE};
 use crate::stitch::lut::Tap;
@@ -19,7 +19,7 @@ const Z: u8 = 255;
 /// bottom in 8..16); None where they would run past the frame.
 #[inline(always)]
 fn rows(img: &InputImage<'_>, off: usize) -> Option<uint8x16_t> {
-    if off + img.stride + 8 > img.data.len() {
+    if !rows_fit(img, off) {
         return None;
     }
     // SAFETY: NEON is in the aarch64 baseline; both loads are inside `img.data`.

@@ -146,13 +146,22 @@ fn stitch(isa: Isa, fmt: InputFormat, lut: &Lut, frames: &[Vec<u8>], gains: &[u3
 
 const FORMATS: [InputFormat; 3] = [InputFormat::Rgb24, InputFormat::Yuyv, InputFormat::Nv12];
 
-#[test]
-fn simd_matches_scalar_bytes_and_sums() {
+/// The CPU's SIMD kernels; None (the tests say so and compare nothing)
+/// only on an x86-64 without SSE4.1.
+fn simd_isa() -> Option<Isa> {
     let isa = Isa::detect();
+    #[cfg(target_arch = "aarch64")]
+    assert_ne!(isa, Isa::SCALAR, "aarch64 always has NEON");
     if isa == Isa::SCALAR {
         eprintln!("no SIMD kernels on this CPU; nothing to compare");
-        return;
+        return None;
     }
+    Some(isa)
+}
+
+#[test]
+fn simd_matches_scalar_bytes_and_sums() {
+    let Some(isa) = simd_isa() else { return };
     let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
     for fmt in FORMATS {
         let cams = cams(fmt);
@@ -172,7 +181,7 @@ fn simd_matches_scalar_bytes_and_sums() {
 
 #[test]
 fn saturated_and_black_sources_stay_exact() {
-    let isa = Isa::detect();
+    let Some(isa) = simd_isa() else { return };
     let mut rng = Rng(7);
     for fmt in FORMATS {
         let cams = cams(fmt);

@@ -5,7 +5,7 @@
 //! word pairs for `pmaddwd` (vertical pass).
 
 use super::lanes::{
-    loads4_fit, nv12_offsets, rgb_offset, scalar, yuyv_offset, Fetch, Nv12, Rgb, Yuyv,
+    loads4_fit, nv12_offsets, rgb_offset, rows_fit, scalar, yuyv_offset, Fetch, Nv12, Rgb, Yuyv,
 };
 use crate::stitch::format::{self, InputImage, FRAC_BITS, FRAC_ONE};
 use crate::stitch::lut::Tap;
@@ -20,7 +20,7 @@ const ONE: i32 = FRAC_ONE as i32;
 /// would run past the frame (its last pixels).
 #[inline(always)]
 unsafe fn rows(img: &InputImage<'_>, off: usize) -> Option<__m128i> {
-    if off + img.stride + 8 > img.data.len() {
+    if !rows_fit(img, off) {
         return None;
     }
     // SAFETY: SSE4.1 per the caller; both loads are inside `img.data`.
