@@ -18,6 +18,7 @@ pub struct RawAirframe {
     pub supervisor: Option<RawSupervisor>,
     pub frame_sets: Option<RawFrameSets>,
     pub live: Option<RawLive>,
+    pub swarm: Option<RawSwarm>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -47,6 +48,7 @@ pub struct RawLink {
 pub struct RawCamera {
     pub name: Option<String>,
     pub source: Option<String>,
+    pub role: Option<String>,
     pub width: Option<i64>,
     pub height: Option<i64>,
     pub fps: Option<f64>,
@@ -171,4 +173,21 @@ pub struct RawLive {
     pub rate_hz: Option<f64>,
     pub jpeg_quality: Option<i64>,
     pub client_queue: Option<i64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct RawSwarm {
+    pub vehicle_id: Option<String>,
+    pub mode: Option<String>,
+    pub connect: Option<Vec<String>>,
+    pub listen: Option<Vec<String>>,
+    pub multicast_scouting: Option<bool>,
+    pub keyframe_hz: Option<f64>,
+    pub budget_kbps: Option<f64>,
+    pub keyframe_width: Option<i64>,
+    pub keyframe_quality: Option<i64>,
+    pub pose_hz: Option<f64>,
+    pub queue: Option<i64>,
+    pub targets_from: Option<String>,
 }

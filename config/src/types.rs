@@ -11,7 +11,13 @@ pub struct Airframe {
     pub file: PathBuf,
     pub vehicle: Vehicle,
     pub link: Link,
+    /// The ring: cameras stitched into the panorama (`role = "ring"`), first
+    /// in the file, so ring camera i is camera i of the file and of a recording.
     pub cameras: Vec<Camera>,
+    /// `role = "survey"` cameras, after the ring in the file: survey camera j
+    /// is camera `cameras.len() + j` of the file and of a recording. Never
+    /// stitched, ranged or counted in the sectors.
+    pub survey_cameras: Vec<Camera>,
     pub panorama: Panorama,
     pub detector: Detector,
     pub avoidance: Avoidance,
@@ -19,6 +25,15 @@ pub struct Airframe {
     pub supervisor: Supervisor,
     pub frame_sets: FrameSets,
     pub live: Live,
+    /// `[swarm]`: `None` = this vehicle joins no swarm.
+    pub swarm: Option<Swarm>,
+}
+
+impl Airframe {
+    /// Every camera in file (= recording) order: the ring, then the survey cameras.
+    pub fn file_cameras(&self) -> impl Iterator<Item = &Camera> {
+        self.cameras.iter().chain(&self.survey_cameras)
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -293,4 +308,30 @@ pub struct Live {
     pub jpeg_quality: u8,
     /// Messages queued per client; beyond it the oldest are dropped.
     pub client_queue: u32,
+}
+
+named_enum!(
+    /// Zenoh session mode of a swarm vehicle.
+    SwarmMode { Peer = "peer", Client = "client" }
+);
+named_enum!(
+    /// Where the swarm's geo-referenced targets come from.
+    TargetsFrom { Tracks = "tracks", GroundTruth = "ground-truth" }
+);
+
+/// `[swarm]`: this vehicle in a Zenoh swarm (README "Swarm").
+#[derive(Debug, Clone, PartialEq)]
+pub struct Swarm {
+    pub vehicle_id: String,
+    pub mode: SwarmMode,
+    pub connect: Vec<String>,
+    pub listen: Vec<String>,
+    pub multicast_scouting: bool,
+    pub keyframe_hz: f64,
+    pub budget_kbps: f64,
+    pub keyframe_width: u32,
+    pub keyframe_quality: u8,
+    pub pose_hz: f64,
+    pub queue: u32,
+    pub targets_from: TargetsFrom,
 }

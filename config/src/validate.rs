@@ -161,7 +161,7 @@ pub(crate) fn validate(
     };
     let vehicle = vehicle(&mut c, raw.vehicle.unwrap_or_default());
     let link = link(&mut c, raw.link.unwrap_or_default());
-    let cameras = cameras(&mut c, raw.camera.unwrap_or_default());
+    let (cameras, survey_cameras) = cameras(&mut c, raw.camera.unwrap_or_default());
     let panorama = panorama(&mut c, raw.panorama.unwrap_or_default());
     let detector = detector(&mut c, raw.detector.unwrap_or_default());
     let avoidance = avoidance(&mut c, raw.avoidance.unwrap_or_default());
@@ -169,6 +169,7 @@ pub(crate) fn validate(
     let supervisor = supervisor(&mut c, raw.supervisor.unwrap_or_default());
     let frame_sets = frame_sets(&mut c, raw.frame_sets.unwrap_or_default(), &cameras);
     let live = live(&mut c, raw.live.unwrap_or_default());
+    let swarm = raw.swarm.map(|r| swarm(&mut c, r));
     if !c.errors.is_empty() {
         return Err(ConfigErrors(c.errors));
     }
@@ -177,6 +178,7 @@ pub(crate) fn validate(
         vehicle,
         link,
         cameras,
+        survey_cameras,
         panorama,
         detector,
         avoidance,
@@ -184,6 +186,7 @@ pub(crate) fn validate(
         supervisor,
         frame_sets,
         live,
+        swarm,
     })
 }
 
@@ -279,14 +282,32 @@ fn signing_key(c: &mut Ctx, path: &Path) -> Option<[u8; 32]> {
     }
 }
 
-fn cameras(c: &mut Ctx, raws: Vec<RawCamera>) -> Vec<Camera> {
+/// The ring cameras and the survey cameras, each list in file order.
+fn cameras(c: &mut Ctx, raws: Vec<RawCamera>) -> (Vec<Camera>, Vec<Camera>) {
     if raws.is_empty() {
         c.err("camera", "at least one [[camera]] is required");
     }
     let mut names = HashSet::new();
     let mut out = Vec::with_capacity(raws.len());
+    let mut survey = Vec::new();
     for (i, r) in raws.into_iter().enumerate() {
         let f = |k: &str| format!("camera[{i}].{k}");
+        let is_survey = match r.role.as_deref() {
+            None | Some("ring") => false,
+            Some("survey") => true,
+            Some(_) => {
+                c.err(&f("role"), "must be one of ring, survey");
+                false
+            }
+        };
+        // Survey cameras after the ring keep "camera i of the file is camera
+        // i of the recording" true for both lists without an index map.
+        if !is_survey && !survey.is_empty() {
+            c.err(
+                &f("role"),
+                "ring cameras must come before every survey camera in the file",
+            );
+        }
         let name = c.string(&f("name"), r.name);
         if !name.is_empty() && !names.insert(name.clone()) {
             c.err(&f("name"), "camera names must be unique");
@@ -322,7 +343,7 @@ fn cameras(c: &mut Ctx, raws: Vec<RawCamera>) -> Vec<Camera> {
             roll_deg: c.float(&f("extrinsics.roll-deg"), e.roll_deg),
             position_m,
         };
-        out.push(Camera {
+        let cam = Camera {
             name,
             source,
             width,
@@ -331,9 +352,66 @@ fn cameras(c: &mut Ctx, raws: Vec<RawCamera>) -> Vec<Camera> {
             pixel_format,
             intrinsics,
             extrinsics,
-        });
+        };
+        if is_survey {
+            survey.push(cam);
+        } else {
+            out.push(cam);
+        }
     }
-    out
+    if out.is_empty() && !survey.is_empty() {
+        c.err("camera", "at least one ring camera (role = \"ring\") is required");
+    }
+    (out, survey)
+}
+
+fn swarm(c: &mut Ctx, r: RawSwarm) -> Swarm {
+    let vehicle_id = c.string("swarm.vehicle-id", r.vehicle_id);
+    let ok = |ch: char| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_';
+    if !vehicle_id.is_empty() && !vehicle_id.chars().all(ok) {
+        c.err(
+            "swarm.vehicle-id",
+            "only letters, digits, - and _ (it is one chunk of a Zenoh key expression)",
+        );
+    }
+    let mut endpoints = |field: &str, list: Option<Vec<String>>| {
+        let list = list.unwrap_or_default();
+        for e in &list {
+            // Zenoh's own syntax is `proto/address`; only TCP is built in.
+            if !e.starts_with("tcp/") || e.len() <= 4 {
+                c.err(field, format!("{e:?} must be a tcp/HOST:PORT endpoint"));
+            }
+        }
+        list
+    };
+    let connect = endpoints("swarm.connect", r.connect);
+    let listen = endpoints("swarm.listen", r.listen);
+    Swarm {
+        vehicle_id,
+        mode: c.choice(
+            "swarm.mode",
+            r.mode,
+            SwarmMode::parse,
+            SwarmMode::NAMES,
+            SwarmMode::Peer,
+        ),
+        connect,
+        listen,
+        multicast_scouting: r.multicast_scouting.unwrap_or(false),
+        keyframe_hz: c.float("swarm.keyframe-hz", r.keyframe_hz),
+        budget_kbps: c.float("swarm.budget-kbps", r.budget_kbps),
+        keyframe_width: c.uint("swarm.keyframe-width", r.keyframe_width),
+        keyframe_quality: c.uint("swarm.keyframe-quality", r.keyframe_quality),
+        pose_hz: c.float("swarm.pose-hz", r.pose_hz),
+        queue: c.uint("swarm.queue", r.queue),
+        targets_from: c.choice(
+            "swarm.targets-from",
+            r.targets_from,
+            TargetsFrom::parse,
+            TargetsFrom::NAMES,
+            TargetsFrom::Tracks,
+        ),
+    }
 }
 
 fn camera_source(c: &mut Ctx, field: &str, s: &str) -> CameraSource {
