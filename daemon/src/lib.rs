@@ -22,5 +22,6 @@ pub mod shutdown;
 pub mod sim;
 pub mod stitch;
 pub mod supervisor;
+pub mod swarm;
 
 pub use run::{run, Bus, Pipeline, Platform, Reload, RunError};

@@ -43,3 +43,19 @@ pub(super) fn start(
         }
     }
 }
+
+/// The swarm member the airframe's `[swarm]` asks for (`Ok(None)`: none),
+/// or the exit code after saying what is wrong (69: Zenoh could not start,
+/// e.g. its listen port is taken).
+pub(super) fn start_swarm(
+    command: &str,
+    cfg: &Airframe,
+) -> Result<Option<Arc<crate::swarm::SwarmTap>>, u8> {
+    crate::swarm::SwarmTap::start(cfg).map_err(|e| {
+        eprintln!("halo {command}: {e}");
+        UNAVAILABLE
+    })
+}
+
+/// EX_UNAVAILABLE: a service halo needs could not be started.
+const UNAVAILABLE: u8 = 69;

@@ -80,9 +80,14 @@ pub fn main(args: ReplayArgs) -> u8 {
         Ok(l) => l,
         Err(code) => return code,
     };
+    let swarm = match super::live::start_swarm("replay", &cfg) {
+        Ok(s) => s,
+        Err(code) => return code,
+    };
     let counters = Arc::new(Counters::default());
     let opts = Options {
         live: live.clone(),
+        swarm: swarm.clone(),
         replay: Some(args.recording.clone()),
         virtual_time: speed.is_none(),
         json,
@@ -126,7 +131,8 @@ pub fn main(args: ReplayArgs) -> u8 {
     let Some(runtime) = super::run::runtime() else {
         return exit::SOFTWARE;
     };
-    let cameras = cfg.cameras.len() as u64;
+    // Survey cameras are replayed too, and end with the ring.
+    let cameras = (cfg.cameras.len() + cfg.survey_cameras.len()) as u64;
     let virtual_time = speed.is_none();
     let watched = live.clone();
     let code = runtime.block_on(async move {
@@ -192,6 +198,9 @@ pub fn main(args: ReplayArgs) -> u8 {
     });
     if let Some(l) = live {
         l.close();
+    }
+    if let Some(s) = swarm {
+        s.close();
     }
     code
 }

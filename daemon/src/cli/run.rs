@@ -146,12 +146,19 @@ pub fn main(args: RunArgs) -> u8 {
         Ok(l) => l,
         Err(code) => return code,
     };
+    let swarm = match super::live::start_swarm("run", &cfg) {
+        Ok(s) => s,
+        Err(code) => return code,
+    };
     let Some(runtime) = runtime() else {
         return exit::SOFTWARE;
     };
-    let code = runtime.block_on(serve(cfg, args, record.clone(), live.clone()));
+    let code = runtime.block_on(serve(cfg, args, record.clone(), live.clone(), swarm.clone()));
     if let Some(l) = live {
         l.close();
+    }
+    if let Some(s) = swarm {
+        s.close();
     }
     if let Some(r) = record.and_then(|r| r.close()) {
         match r {
@@ -176,6 +183,7 @@ async fn serve(
     args: RunArgs,
     record: Option<Arc<crate::pipeline::RecordTap>>,
     live: Option<Arc<crate::live::LiveTap>>,
+    swarm: Option<Arc<crate::swarm::SwarmTap>>,
 ) -> u8 {
     use tokio::signal::unix::{signal, SignalKind};
     let notifier = match Notifier::from_env() {
@@ -227,6 +235,7 @@ async fn serve(
             replay: args.replay.clone(),
             record,
             live,
+            swarm,
             replay_loop: args.replay_loop,
             summary: args.summary,
             salvage: false,

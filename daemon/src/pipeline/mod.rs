@@ -13,6 +13,7 @@ pub mod replay;
 mod services;
 pub mod slot;
 mod stitching;
+mod survey;
 pub mod summary;
 pub mod tally;
 mod vehicle;
@@ -123,6 +124,8 @@ pub struct Options {
     pub live: Option<Arc<crate::live::LiveTap>>,
     /// `halo run --summary`: a human line on stdout once a second.
     pub summary: bool,
+    /// `[swarm]`: the Zenoh publisher (made by the caller, once per process).
+    pub swarm: Option<Arc<crate::swarm::SwarmTap>>,
 }
 
 /// Builds and owns the running pipeline of one configuration.
@@ -172,8 +175,9 @@ fn sources(
     clock: &Arc<dyn Clock>,
     start: &mut Option<(PathBuf, Arc<ReplayStart>)>,
 ) -> Result<Vec<Source>, RunError> {
-    let mut out = Vec::with_capacity(cfg.cameras.len());
-    for (i, c) in cfg.cameras.iter().enumerate() {
+    // Ring then survey cameras: camera i of the file is camera i of a recording.
+    let mut out = Vec::with_capacity(cfg.cameras.len() + cfg.survey_cameras.len());
+    for (i, c) in cfg.file_cameras().enumerate() {
         let path = match (&opts.replay, &c.source) {
             (Some(p), _) | (None, CameraSource::Replay(p)) => p.clone(),
             (None, CameraSource::V4l2(_)) => {
@@ -435,6 +439,39 @@ impl Pipeline for Daemon {
                 if let Some(l) = &live {
                     l.attach(Arc::clone(&self.counters), bus.health.clone());
                 }
+                let swarm = self.opts.swarm.clone();
+                if let Some(sw) = &swarm {
+                    sw.attach(crate::swarm::Attached {
+                        counters: Arc::clone(&self.counters),
+                        health: bus.health.clone(),
+                        link: Arc::clone(&state),
+                        replay: self
+                            .opts
+                            .replay
+                            .clone()
+                            .zip(start.as_ref().map(|(_, s)| Arc::clone(s))),
+                    });
+                    if !cfg.survey_cameras.is_empty() {
+                        let (cfg, frames, sw, st) =
+                            (Arc::clone(&cfg), frames.clone(), Arc::clone(sw), Arc::clone(&state));
+                        specs.push(
+                            StageSpec::new(
+                                "survey",
+                                Role::Background,
+                                Box::new(move || {
+                                    survey::SurveyStage::open(
+                                        &cfg,
+                                        &frames,
+                                        Arc::clone(&sw),
+                                        Arc::clone(&st),
+                                    )
+                                    .map(boxed)
+                                }),
+                            )
+                            .idle_poll(Duration::from_millis(20)),
+                        );
+                    }
+                }
                 specs.push(StageSpec::new(
                     "perceive",
                     Role::Worker,
@@ -456,6 +493,7 @@ impl Pipeline for Daemon {
                             tracks.clone(),
                         );
                         stage.live = live.clone();
+                        stage.swarm = swarm.clone();
                         stage.summary = summary.clone();
                         Ok(boxed(stage))
                     }),

@@ -26,6 +26,8 @@ pub struct Outputs<'a> {
     pub replay: Option<&'a ReplayStart>,
     /// `--live`: offered every frame set (takes what it can, never waits).
     pub live: Option<&'a crate::live::LiveTap>,
+    /// `[swarm]`: offered every frame set's confirmed tracks (never waits).
+    pub swarm: Option<&'a crate::swarm::SwarmTap>,
 }
 
 /// What [`Perception::process`] made of one panorama.
@@ -153,6 +155,15 @@ impl Perception {
             stamp_ns: pano.stamp_ns,
         };
         let detect = timing.pre + timing.infer + timing.post;
+        // Copied out for the swarm, whose targets are the tracker's (read
+        // once `av`, borrowed from the avoider, is done with).
+        let mut scores: heapless::Vec<(u16, f32, f32), { avoid::MAX_DETECTIONS }> =
+            heapless::Vec::new();
+        if out.swarm.is_some() {
+            for r in &av.ranged {
+                let _ = scores.push((r.detection.class_id, r.bearing_deg, r.detection.score));
+            }
+        }
         if let Some(live) = out.live {
             live.offer(&crate::live::Offer {
                 pano,
@@ -200,12 +211,52 @@ impl Perception {
                 );
             }
         }
+        if let Some(sw) = out.swarm {
+            let targets = swarm_targets(self.avoider.tracker().confirmed(), &scores);
+            sw.offer(&crate::swarm::Offer {
+                frame: pano.seq.saturating_sub(1),
+                stamp_ns: pano.stamp_ns,
+                vehicle: &snapshot.copied().unwrap_or_default(),
+                targets: &targets,
+                pano_rgb: &pano.rgb,
+            });
+        }
         Ok(Processed {
             map,
             detect,
             now_ns,
         })
     }
+}
+
+/// The confirmed tracks as swarm targets; a track's score is that of this
+/// frame set's best detection of its class within its width (0 while it
+/// coasts on prediction).
+fn swarm_targets<'t>(
+    tracks: impl Iterator<Item = &'t avoid::Track>,
+    scores: &[(u16, f32, f32)],
+) -> heapless::Vec<crate::swarm::RawTarget, { crate::swarm::MAX_TARGETS }> {
+    let mut out = heapless::Vec::new();
+    for t in tracks {
+        let near = |b: f32| {
+            let d = (b - t.bearing_deg).rem_euclid(360.0);
+            d.min(360.0 - d) <= t.half_width_deg + 5.0
+        };
+        let score = scores
+            .iter()
+            .filter(|(c, b, _)| *c == t.class_id && near(*b))
+            .map(|s| s.2)
+            .fold(0.0, f32::max);
+        let _ = out.push(crate::swarm::RawTarget {
+            track: t.id,
+            class_id: t.class_id,
+            score,
+            bearing_deg: t.bearing_deg,
+            range_m: t.range_m,
+            range_sigma_m: t.range_sigma_m,
+        });
+    }
+    out
 }
 
 /// Fault injection for the tests: `HALO_TEST_DETECT_DELAY_MS` holds every
@@ -242,6 +293,7 @@ pub struct PerceiveStage {
     pub record: Option<Arc<RecordTap>>,
     pub replay: Option<Arc<ReplayStart>>,
     pub live: Option<Arc<crate::live::LiveTap>>,
+    pub swarm: Option<Arc<crate::swarm::SwarmTap>>,
     pub health: tokio::sync::watch::Receiver<Health>,
     pub tracer: Arc<crate::latency::Tracer>,
     /// Where the planner finds the tracks (offboard avoidance).
@@ -281,6 +333,7 @@ impl PerceiveStage {
             record,
             replay,
             live: None,
+            swarm: None,
             health,
             tracer,
             tracks,
@@ -330,6 +383,7 @@ impl Stage for PerceiveStage {
                 record: self.record.as_deref(),
                 replay: self.replay.as_deref(),
                 live: self.live.as_deref(),
+                swarm: self.swarm.as_deref(),
             },
         );
         let Processed {

@@ -3,7 +3,9 @@
 //! exactly where the link's intake puts the live vehicle in flight.
 
 use crate::supervisor::{Stage, StageContext, StageError, StageErrorKind, Step};
-use halo_hal::link::{Attitude, LinkState, LocalPosition, Stamped, VehicleSnapshot};
+use halo_hal::link::{
+    Attitude, GlobalPosition, LinkState, LocalPosition, Stamped, VehicleSnapshot,
+};
 use halo_hal::recording::{JsonTopic, ReadMode, RecordingReader, Span};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
@@ -127,6 +129,10 @@ struct Record {
     /// The vehicle was armed (halo's own recordings and `sim-rig --armed`).
     #[serde(default)]
     armed: bool,
+    /// WGS84 position (import's optional columns): played as GLOBAL_POSITION_INT.
+    lat_deg: Option<f64>,
+    lon_deg: Option<f64>,
+    amsl_m: Option<f64>,
 }
 
 /// Plays the recording's `/vehicle_state` into the link state on the clock.
@@ -226,7 +232,34 @@ impl VehicleReplay {
                 rx_ns: rx,
             };
         }
+        if let (Some(lat), Some(lon)) = (r.lat_deg, r.lon_deg) {
+            if lat.is_finite() && lon.is_finite() {
+                self.state.global = Stamped {
+                    value: global_position(lat, lon, r),
+                    rx_ns: rx,
+                };
+            }
+        }
         self.link.store_vehicle(&self.state);
+    }
+}
+
+/// A recorded position in GLOBAL_POSITION_INT's units (saturating, as an
+/// autopilot's own encoder would).
+fn global_position(lat: f64, lon: f64, r: &Record) -> GlobalPosition {
+    let e7 = |d: f64| (d * 1e7).round() as i32;
+    let mm = |m: f64| (m * 1000.0).round() as i32;
+    let cms = |v: f32| (v * 100.0).round() as i16;
+    let yaw = f64::from(r.yaw_deg).rem_euclid(360.0);
+    GlobalPosition {
+        lat_e7: e7(lat),
+        lon_e7: e7(lon),
+        alt_mm: r.amsl_m.map_or(0, mm),
+        relative_alt_mm: r.alt_m.map_or(0, |a| mm(f64::from(a))),
+        vx_cms: cms(r.vx),
+        vy_cms: cms(r.vy),
+        vz_cms: cms(r.vz),
+        hdg_cdeg: ((yaw * 100.0).round() as u16).min(35_999),
     }
 }
 

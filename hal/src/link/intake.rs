@@ -4,7 +4,7 @@
 use super::frame::dialect::{MavMessage, MavSensorOrientation};
 use super::frame::{self, Decoder, Rejected, Signer};
 use super::mode::Autopilot;
-use super::vehicle::{Attitude, LocalPosition, Stamped, VehicleSnapshot};
+use super::vehicle::{Attitude, GlobalPosition, LocalPosition, Stamped, VehicleSnapshot};
 use mavlink::MavHeader;
 
 /// Something the link task must act on.
@@ -167,7 +167,20 @@ impl Intake {
                 s.global_relative_m = Stamped {
                     value: g.relative_alt as f32 / 1000.0,
                     rx_ns: rx,
-                }
+                };
+                s.global = Stamped {
+                    value: GlobalPosition {
+                        lat_e7: g.lat,
+                        lon_e7: g.lon,
+                        alt_mm: g.alt,
+                        relative_alt_mm: g.relative_alt,
+                        vx_cms: g.vx,
+                        vy_cms: g.vy,
+                        vz_cms: g.vz,
+                        hdg_cdeg: g.hdg,
+                    },
+                    rx_ns: rx,
+                };
             }
             MavMessage::MESSAGE_INTERVAL(m) => {
                 return Some(Event::MessageInterval {

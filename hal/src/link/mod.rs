@@ -34,7 +34,7 @@ pub use mode::Autopilot;
 pub use replay::{ReplayLink, ReplayLinkError};
 pub use state::LinkState;
 pub use types::{ObstacleMap, SystemStatus, VelocitySetpoint, OBSTACLE_BINS, UNKNOWN_CM};
-pub use vehicle::{AglSource, Attitude, LocalPosition, Stamped, VehicleSnapshot};
+pub use vehicle::{AglSource, Attitude, GlobalPosition, LocalPosition, Stamped, VehicleSnapshot};
 
 use std::sync::Arc;
 use std::time::Duration;

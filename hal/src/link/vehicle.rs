@@ -48,6 +48,37 @@ pub struct LocalPosition {
     pub vz: f32,
 }
 
+/// GLOBAL_POSITION_INT as sent (WGS84 1e-7 degrees, millimetres, cm/s,
+/// centidegrees): kept in the message's own integers so the swarm's poses
+/// carry exactly what the autopilot said.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct GlobalPosition {
+    pub lat_e7: i32,
+    pub lon_e7: i32,
+    /// Above mean sea level.
+    pub alt_mm: i32,
+    pub relative_alt_mm: i32,
+    /// NED ground speed.
+    pub vx_cms: i16,
+    pub vy_cms: i16,
+    pub vz_cms: i16,
+    /// Heading, centidegrees; `u16::MAX` = unknown.
+    pub hdg_cdeg: u16,
+}
+
+impl GlobalPosition {
+    pub fn lat_deg(&self) -> f64 {
+        f64::from(self.lat_e7) * 1e-7
+    }
+    pub fn lon_deg(&self) -> f64 {
+        f64::from(self.lon_e7) * 1e-7
+    }
+    /// A fix of (0, 0) is what autopilots send before they have one.
+    pub fn has_fix(&self) -> bool {
+        self.lat_e7 != 0 || self.lon_e7 != 0
+    }
+}
+
 /// Where an altitude-above-ground figure came from, best first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AglSource {
@@ -82,6 +113,8 @@ pub struct VehicleSnapshot {
     pub altitude_relative_m: Stamped<f32>,
     /// GLOBAL_POSITION_INT.relative_alt, metres.
     pub global_relative_m: Stamped<f32>,
+    /// GLOBAL_POSITION_INT, whole (the swarm's pose and target geo-referencing).
+    pub global: Stamped<GlobalPosition>,
 }
 
 impl VehicleSnapshot {
@@ -115,12 +148,21 @@ impl VehicleSnapshot {
     }
 }
 
-pub(crate) const VEHICLE_WORDS: usize = 17;
+pub(crate) const VEHICLE_WORDS: usize = 20;
+
+fn i32x2(a: i32, b: i32) -> u64 {
+    u64::from(a as u32) | (u64::from(b as u32) << 32)
+}
+
+fn un_i32x2(w: u64) -> (i32, i32) {
+    ((w & 0xFFFF_FFFF) as u32 as i32, (w >> 32) as u32 as i32)
+}
 
 impl Words<VEHICLE_WORDS> for VehicleSnapshot {
     fn to_words(&self) -> [u64; VEHICLE_WORDS] {
         let a = &self.attitude.value;
         let p = &self.local_position.value;
+        let g = &self.global.value;
         [
             self.autopilot.code()
                 | (u64::from(self.system_id) << 8)
@@ -144,7 +186,13 @@ impl Words<VEHICLE_WORDS> for VehicleSnapshot {
             self.rangefinder_m.rx_ns,
             self.altitude_relative_m.rx_ns,
             self.global_relative_m.rx_ns,
-            0,
+            i32x2(g.lat_e7, g.lon_e7),
+            i32x2(g.alt_mm, g.relative_alt_mm),
+            u64::from(g.vx_cms as u16)
+                | (u64::from(g.vy_cms as u16) << 16)
+                | (u64::from(g.vz_cms as u16) << 32)
+                | (u64::from(g.hdg_cdeg) << 48),
+            self.global.rx_ns,
         ]
     }
     fn from_words(w: &[u64; VEHICLE_WORDS]) -> Self {
@@ -157,6 +205,9 @@ impl Words<VEHICLE_WORDS> for VehicleSnapshot {
         let (vy, vz) = un_f32x2(w[9]);
         let (rng, alt) = un_f32x2(w[11]);
         let (gpi, _) = un_f32x2(w[12]);
+        let (lat_e7, lon_e7) = un_i32x2(w[16]);
+        let (alt_mm, relative_alt_mm) = un_i32x2(w[17]);
+        let half = |s: u32| ((w[18] >> s) & 0xFFFF) as u16;
         Self {
             autopilot: Autopilot::from_code(w[0] & 0xFF),
             system_id: byte(8),
@@ -200,6 +251,19 @@ impl Words<VEHICLE_WORDS> for VehicleSnapshot {
             global_relative_m: Stamped {
                 value: gpi,
                 rx_ns: w[15],
+            },
+            global: Stamped {
+                value: GlobalPosition {
+                    lat_e7,
+                    lon_e7,
+                    alt_mm,
+                    relative_alt_mm,
+                    vx_cms: half(0) as i16,
+                    vy_cms: half(16) as i16,
+                    vz_cms: half(32) as i16,
+                    hdg_cdeg: half(48),
+                },
+                rx_ns: w[19],
             },
         }
     }
@@ -254,6 +318,19 @@ mod tests {
             global_relative_m: Stamped {
                 value: 4.5,
                 rx_ns: 16,
+            },
+            global: Stamped {
+                value: GlobalPosition {
+                    lat_e7: 461_234_567,
+                    lon_e7: -49_876_543,
+                    alt_mm: 250_123,
+                    relative_alt_mm: -1_500,
+                    vx_cms: -120,
+                    vy_cms: 340,
+                    vz_cms: -5,
+                    hdg_cdeg: 35_999,
+                },
+                rx_ns: 17,
             },
         };
         assert_eq!(VehicleSnapshot::from_words(&s.to_words()), s);
