@@ -161,6 +161,10 @@ pub struct KeyframeMeta {
     pub height: u32,
     pub pose: Pose,
     pub camera_model: CameraModel,
+    /// A replaying vehicle: the capture's time in its recording, seconds
+    /// (lets a test compare with the recording's truth); absent when flying.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording_t_s: Option<f64>,
 }
 
 /// The reply to `halo/<vehicle>/config`.

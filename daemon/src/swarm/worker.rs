@@ -376,6 +376,12 @@ impl Worker {
             height: sw_h,
             pose,
             camera_model,
+            recording_t_s: a.replay.as_ref().map(|(_, s)| {
+                let span = s.span();
+                let rec = s.recording_ns(self.kf.stamp_ns).max(0) as u64;
+                let t = rec.saturating_sub(span.first_ns) % span.loop_ns().max(1) + span.first_ns;
+                t as f64 * 1e-9
+            }),
         };
         self.seq += 1;
         if let Ok(j) = serde_json::to_vec(&meta) {

@@ -317,3 +317,38 @@ fn with_signing_only_signed_frames_drive_the_vehicle_state() {
         "the spoofer changed nothing"
     );
 }
+
+#[test]
+fn global_position_int_is_kept_whole_for_the_swarm() {
+    let mut i = Intake::new(None, 196, 3 * S);
+    i.handle(
+        &header(1, 1),
+        &hb(MavAutopilot::MAV_AUTOPILOT_PX4, 0, true),
+        S,
+    );
+    let g = GLOBAL_POSITION_INT_DATA {
+        time_boot_ms: 1000,
+        lat: 473_977_420,
+        lon: 85_455_940,
+        alt: 488_123,
+        relative_alt: 25_004,
+        vx: -150,
+        vy: 320,
+        vz: 12,
+        hdg: 9_000,
+    };
+    i.handle(&header(1, 1), &MavMessage::GLOBAL_POSITION_INT(g.clone()), 2 * S);
+    let v = i.snapshot();
+    assert_eq!(v.global.rx_ns, 2 * S);
+    let p = v.global.value;
+    assert!(p.has_fix());
+    assert!((p.lat_deg() - 47.397_742).abs() < 1e-9 && (p.lon_deg() - 8.545_594).abs() < 1e-9);
+    assert_eq!((p.alt_mm, p.relative_alt_mm), (488_123, 25_004));
+    assert_eq!((p.vx_cms, p.vy_cms, p.vz_cms, p.hdg_cdeg), (-150, 320, 12, 9_000));
+    assert!((v.global_relative_m.value - 25.004).abs() < 1e-4);
+    // Another system's position is not this vehicle's.
+    let mut other = g;
+    other.lat = 1;
+    i.handle(&header(42, 1), &MavMessage::GLOBAL_POSITION_INT(other), 3 * S);
+    assert_eq!(i.snapshot().global.value.lat_e7, 473_977_420);
+}
