@@ -13,6 +13,7 @@ mod overlay;
 mod replay;
 mod run;
 mod sim_rig;
+mod sim_survey;
 mod stitch;
 mod tool_io;
 
@@ -63,6 +64,8 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Render the airframe's camera ring from a 360° photo, with obstacles and ground truth.
     SimRig(sim_rig::SimRigArgs),
+    /// Fly vehicles over an aerial photo: per vehicle a recording (ring with targets, survey cameras), and truth.json.
+    SimSurvey(sim_survey::SimSurveyArgs),
     /// Attach to a running daemon's camera frames (HALO_IPC_SERVICE_PREFIX, else halo/<vehicle>) and print per-camera rate and latency.
     Frames(frames::FramesArgs),
 }
@@ -91,6 +94,7 @@ pub fn main() -> ExitCode {
         Command::Detect(args) => detect::main(args),
         Command::Calibrate(args) => calibrate::main(args),
         Command::SimRig(args) => sim_rig::main(args),
+        Command::SimSurvey(args) => sim_survey::main(args),
         Command::Bench(args) => bench::main(args),
         Command::Frames(args) => frames::main(&args),
     })

@@ -67,7 +67,7 @@ pub struct SimRigArgs {
     pub sky: [u8; 3],
 }
 
-fn parse_rgb(s: &str) -> Result<[u8; 3], String> {
+pub(super) fn parse_rgb(s: &str) -> Result<[u8; 3], String> {
     let v: Vec<u8> = s
         .split(',')
         .map(|p| p.trim().parse::<u8>().map_err(|e| format!("{p}: {e}")))
@@ -75,13 +75,13 @@ fn parse_rgb(s: &str) -> Result<[u8; 3], String> {
     <[u8; 3]>::try_from(v).map_err(|_| "expected R,G,B".to_string())
 }
 
-fn decode_rgba(path: &Path) -> Result<(u32, u32, Vec<u8>), String> {
+pub(super) fn decode_rgba(path: &Path) -> Result<(u32, u32, Vec<u8>), String> {
     let img = image::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let rgba = img.into_rgba8();
     Ok((rgba.width(), rgba.height(), rgba.into_raw()))
 }
 
-fn decode_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>), String> {
+pub(super) fn decode_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>), String> {
     let img = image::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let rgb = img.into_rgb8();
     Ok((rgb.width(), rgb.height(), rgb.into_raw()))

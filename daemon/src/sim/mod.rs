@@ -12,9 +12,16 @@ mod noise;
 pub mod obstacles;
 pub mod photo;
 pub mod rig;
+pub mod scenario;
+pub mod survey;
+pub mod survey_truth;
+pub mod swarm;
 
 pub use billboard::{composite, Placement, TruthObstacle};
 pub use noise::add_noise;
 pub use obstacles::{parse_obstacles, ObstacleSpec, ObstaclesError, Patch, PatchError};
 pub use photo::Photo;
 pub use rig::{FrameTruth, Obstacle, Rig, RigError, RigOptions};
+pub use scenario::{parse_scenario, Scenario, ScenarioError};
+pub use survey::{Aerial, LowTexture, Pose, SurveyCamera};
+pub use swarm::{SwarmVehicle, Target};
