@@ -184,6 +184,23 @@ fn shipped_scenario_gives_recordings_truth_and_a_replayable_vehicle() {
         );
     }
 
+    // The recording describes every camera, the survey one with its geometry.
+    let mut r = FrameSetReader::open(&run.out.join("uav-1.mcap"), ReadMode::Strict).unwrap();
+    // Metadata records are met while reading.
+    while r.next_set().unwrap().is_some() {}
+    let meta = r.reader().metadata();
+    let (_, af) = meta.iter().find(|(name, _)| name == "airframe").unwrap();
+    let cams: Value = serde_json::from_str(&af["cameras"]).unwrap();
+    assert_eq!(cams.as_array().unwrap().len(), 2, "{cams}");
+    assert_eq!(cams[1]["role"], "survey");
+    assert_eq!(
+        (
+            cams[1]["intrinsics"]["fx"].as_f64(),
+            cams[1]["extrinsics"]["pitch_deg"].as_f64()
+        ),
+        (Some(250.0), Some(-90.0))
+    );
+
     // The ground station's side: the daemon replays a survey recording.
     let json = run.out.join("uav-1.jsonl");
     let o = halo(&[
