@@ -271,3 +271,76 @@ fn shipped_airframes_load_and_bad_input_gives_contract_exit_codes() {
     assert_eq!(sim(bad.to_str().unwrap(), "1").status.code(), Some(65));
     assert!(!out.join("truth.json").exists());
 }
+
+/// Ground bounding box `[n_min, n_max, e_min, e_max]` of the survey image.
+fn footprint(cam: &halo::sim::SurveyCamera, pose: &halo::sim::Pose) -> [f64; 4] {
+    let (w, h) = (
+        f64::from(cam.model().width()),
+        f64::from(cam.model().height()),
+    );
+    let mut b = [f64::MAX, f64::MIN, f64::MAX, f64::MIN];
+    for px in [
+        [-0.5, -0.5],
+        [w - 0.5, -0.5],
+        [-0.5, h - 0.5],
+        [w - 0.5, h - 0.5],
+    ] {
+        let [n, e] = cam.ground_at(pose, px).unwrap();
+        b = [b[0].min(n), b[1].max(n), b[2].min(e), b[3].max(e)];
+    }
+    b
+}
+
+fn overlap(a: [f64; 4], b: [f64; 4]) -> f64 {
+    let dn = (a[1].min(b[1]) - a[0].max(b[0])).max(0.0);
+    let de = (a[3].min(b[3]) - a[2].max(b[2])).max(0.0);
+    dn * de / ((a[1] - a[0]) * (a[3] - a[2]))
+}
+
+#[test]
+fn shipped_footprints_overlap_along_and_across_track_and_stay_on_the_photo() {
+    let path = repo().join("tests/fixtures/swarm/scenario.toml");
+    let sc = halo::sim::parse_scenario(&path, &std::fs::read_to_string(&path).unwrap()).unwrap();
+    let af = halo_config::load(&repo().join("tests/fixtures/swarm/vehicle-uav-1.toml")).unwrap();
+    let cam = halo::sim::SurveyCamera::new(&af.survey_cameras[0]).unwrap();
+    // aero1.jpg: 640 x 480 at the scenario's gsd, centred on the origin.
+    let (half_n, half_e) = (240.0 * sc.aerial.gsd_m, 320.0 * sc.aerial.gsd_m);
+    // The low-texture rectangle lies mostly under uav-3's leg alone.
+    for v in &sc.vehicle {
+        let share = (0..=20)
+            .map(|t| cam.low_texture_share(&v.pose_at(f64::from(t)).0, &sc.low_texture))
+            .fold(0.0, f64::max);
+        assert_eq!(share >= 0.5, v.id == "uav-3", "{}: {share}", v.id);
+    }
+    let mut by_east: Vec<_> = sc.vehicle.iter().collect();
+    by_east.sort_by(|a, b| a.waypoint[0].east_m.total_cmp(&b.waypoint[0].east_m));
+    for t in 0..20 {
+        let t = f64::from(t);
+        let fp: Vec<[f64; 4]> = by_east
+            .iter()
+            .map(|v| footprint(&cam, &v.pose_at(t).0))
+            .collect();
+        for (v, f) in by_east.iter().zip(&fp) {
+            assert!(
+                f[0] > -half_n && f[1] < half_n && f[2] > -half_e && f[3] < half_e,
+                "{} t {t}: {f:?}",
+                v.id
+            );
+            // Consecutive keyframes (1 Hz).
+            let next = footprint(&cam, &v.pose_at(t + 1.0).0);
+            assert!(overlap(*f, next) > 0.6, "{} t {t}", v.id);
+        }
+        // Every keyframe overlaps some keyframe of each neighbouring leg
+        // (they fly opposite ways, so not at the same instant).
+        for (k, f) in fp.iter().enumerate().skip(1) {
+            let best = (0..=20)
+                .map(|u| overlap(*f, footprint(&cam, &by_east[k - 1].pose_at(f64::from(u)).0)))
+                .fold(0.0, f64::max);
+            assert!(
+                best > 0.2,
+                "{} t {t}: best overlap with its neighbour {best}",
+                by_east[k].id
+            );
+        }
+    }
+}
