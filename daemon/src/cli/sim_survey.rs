@@ -37,10 +37,13 @@ pub struct SimSurveyArgs {
     /// 360° photo behind the ring, as `sim-rig --panorama` [default: flat sky over flat ground].
     #[arg(long)]
     pub panorama: Option<PathBuf>,
+    /// How the panorama's rows map to elevation.
     #[arg(long, value_enum, default_value = "equirect")]
     pub projection: Projection,
+    /// Elevation of the panorama's top edge [default: 90 equirect, the airframe's top-deg cylindrical].
     #[arg(long, allow_hyphen_values = true)]
     pub top_deg: Option<f64>,
+    /// Elevation of the panorama's bottom edge [default: -90 equirect, the airframe's bottom-deg cylindrical].
     #[arg(long, allow_hyphen_values = true)]
     pub bottom_deg: Option<f64>,
     /// Seed of the sensor noise (the reported-pose error has the scenario's seeds).
@@ -49,6 +52,7 @@ pub struct SimSurveyArgs {
     /// Sensor noise standard deviation, grey levels (0 = none).
     #[arg(long, default_value_t = 1.0)]
     pub noise: f64,
+    /// JPEG quality of the recorded frames.
     #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u8).range(1..=100))]
     pub jpeg_quality: u8,
     /// Sky colour, `R,G,B` (and of the photo's transparent parts).
