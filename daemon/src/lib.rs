@@ -9,6 +9,7 @@ pub mod bench;
 pub mod cli;
 pub mod detect;
 pub mod exit;
+pub mod gcs;
 pub mod geo;
 pub mod health;
 pub mod latency;

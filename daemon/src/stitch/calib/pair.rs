@@ -219,9 +219,10 @@ impl Rng {
     }
 }
 
-type Fit = fn(&[Match], &[usize]) -> Option<[[f64; 3]; 3]>;
+pub type Fit = fn(&[Match], &[usize]) -> Option<[[f64; 3]; 3]>;
 
-fn ransac(
+/// RANSAC over `sample`-point fits of `fit`, keeping models `valid` accepts.
+pub fn ransac(
     m: &[Match],
     centre: [f64; 2],
     p: &RansacParams,
@@ -289,7 +290,8 @@ fn ransac(
     })
 }
 
-fn affine_valid(h: &[[f64; 3]; 3]) -> Result<(), Invalid> {
+/// An affine model is valid unless it mirrors (D <= 0).
+pub fn affine_valid(h: &[[f64; 3]; 3]) -> Result<(), Invalid> {
     let d = h[0][0] * h[1][1] - h[0][1] * h[1][0];
     if d <= 0.0 {
         Err(Invalid::Mirrored(d))

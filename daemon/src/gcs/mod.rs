@@ -1,0 +1,3 @@
+//! Swarm ground station (GCS): pure pieces fed by the keyframes the vehicles send.
+
+pub mod mosaic;
