@@ -70,7 +70,12 @@ impl Canvas {
         let (nx0, ny0, nx1, ny1) = if self.is_empty() {
             (lo_x, lo_y, hi_x + 1, hi_y + 1)
         } else {
-            (lo_x.min(0), lo_y.min(0), (hi_x + 1).max(w), (hi_y + 1).max(h))
+            (
+                lo_x.min(0),
+                lo_y.min(0),
+                (hi_x + 1).max(w),
+                (hi_y + 1).max(h),
+            )
         };
         let (nw, nh) = (nx1 - nx0, ny1 - ny0);
         if nw > i64::from(max_px) || nh > i64::from(max_px) {
@@ -192,7 +197,13 @@ fn luma(r: u8, g: u8, b: u8) -> f32 {
 
 /// Bilinear sample of an interleaved `C`-channel image at (u, v) (pixel
 /// centres at integers); `None` outside `[0, w−1] × [0, h−1]`.
-pub fn bilinear<const C: usize>(img: &[u8], w: usize, h: usize, u: f64, v: f64) -> Option<[f32; C]> {
+pub fn bilinear<const C: usize>(
+    img: &[u8],
+    w: usize,
+    h: usize,
+    u: f64,
+    v: f64,
+) -> Option<[f32; C]> {
     if w == 0 || h == 0 || img.len() < w * h * C {
         return None;
     }
@@ -215,7 +226,19 @@ pub fn bilinear<const C: usize>(img: &[u8], w: usize, h: usize, u: f64, v: f64) 
 /// Bounding box `[x_min, x_max, y_min, y_max]` of points.
 pub fn bbox(pts: &[[f64; 2]]) -> [f64; 4] {
     pts.iter().fold(
-        [f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY],
-        |b, p| [b[0].min(p[0]), b[1].max(p[0]), b[2].min(p[1]), b[3].max(p[1])],
+        [
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ],
+        |b, p| {
+            [
+                b[0].min(p[0]),
+                b[1].max(p[0]),
+                b[2].min(p[1]),
+                b[3].max(p[1]),
+            ]
+        },
     )
 }

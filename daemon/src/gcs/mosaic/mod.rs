@@ -9,12 +9,13 @@
 mod canvas;
 pub mod ground;
 mod output;
+mod refine;
 pub mod register;
 #[cfg(test)]
 mod tests;
 
 use crate::geo::LocalFrame;
-use crate::stitch::calib::RansacParams;
+use crate::stitch::calib::{Orientation, RansacParams};
 use canvas::{bbox, Canvas};
 use ground::{apply, corners, mul, normalise};
 use std::path::PathBuf;
@@ -99,6 +100,10 @@ pub struct MosaicParams {
     pub search_margin: f64,
     pub hessian_threshold: f64,
     pub max_features: usize,
+    /// Descriptor orientation. Upright suits the pose-warped keyframe (the
+    /// pose removes the heading); dominant copes with a heading error of
+    /// tens of degrees (a poor compass, or an unknown relation).
+    pub orientation: Orientation,
     pub ratio: f32,
     /// An image model may move the keyframe centre from the pose prediction
     /// by max(`max_shift_m`, `max_shift_frac` · footprint size).
@@ -116,6 +121,7 @@ impl Default for MosaicParams {
             search_margin: 0.3,
             hessian_threshold: 2.0,
             max_features: 1500,
+            orientation: Orientation::Upright,
             ratio: 0.8,
             max_shift_m: 20.0,
             max_shift_frac: 0.5,

@@ -11,11 +11,12 @@
 
 use super::canvas::{bbox, bilinear, Canvas};
 use super::ground::{apply, corners, invert, quad_area, H3};
+use super::refine::refine;
 use super::{Keyframe, Method, MosaicParams};
 use crate::stitch::calib::pair::{affine_valid, ransac, PairModel};
 use crate::stitch::calib::{
     check_validity, detect, fit_affine, fit_homography, match_descriptors, weighted_errors,
-    Feature, GrayImage, Match, ModelKind, Orientation, RansacParams,
+    Feature, GrayImage, Match, ModelKind, RansacParams,
 };
 
 /// The pose prediction an image model must stay near.
@@ -131,7 +132,9 @@ fn stats(h: H3, m: &[Match], centre: [f64; 2], p: &RansacParams) -> PairModel {
     let inliers: Vec<usize> = (0..m.len()).filter(|&i| err[i] < p.threshold_px).collect();
     let sq: f64 = inliers
         .iter()
-        .filter_map(|&i| apply(&h, m[i].src).map(|q| (q[0] - m[i].dst[0]).powi(2) + (q[1] - m[i].dst[1]).powi(2)))
+        .filter_map(|&i| {
+            apply(&h, m[i].src).map(|q| (q[0] - m[i].dst[0]).powi(2) + (q[1] - m[i].dst[1]).powi(2))
+        })
         .sum();
     let rms_px = (sq / inliers.len().max(1) as f64).sqrt();
     PairModel {
@@ -208,9 +211,14 @@ pub fn find_matches(
         .into_iter()
         .filter_map(|(i, j)| {
             let src = apply(&hinv, [fk[i].x + off[0], fk[i].y + off[1]])?;
+            let (k, m) = (
+                [fk[i].x as i64, fk[i].y as i64],
+                [fm[j].x as i64, fm[j].y as i64],
+            );
+            let d = refine(&kimg, &valid, k, &mimg, &painted, m).unwrap_or([fm[j].x, fm[j].y]);
             Some(Match {
                 src,
-                dst: [fm[j].x + off[0], fm[j].y + off[1]],
+                dst: [d[0] + off[0], d[1] + off[1]],
             })
         })
         .collect())
@@ -226,10 +234,10 @@ fn luma_f(px: [f32; 3]) -> f32 {
 fn features(img: &GrayImage, mask: &[bool], p: &MosaicParams) -> Vec<Feature> {
     let (w, h) = (img.width as i64, img.height as i64);
     let ok = |x: i64, y: i64| x >= 0 && y >= 0 && x < w && y < h && mask[(y * w + x) as usize];
-    detect(img, p.hessian_threshold, p.max_features, Orientation::Upright)
+    detect(img, p.hessian_threshold, p.max_features, p.orientation)
         .into_iter()
         .filter(|f| {
-            let r = (8.0 * f.scale).ceil() as i64;
+            let r = (4.0 * f.scale).ceil() as i64;
             let (x, y) = (f.x as i64, f.y as i64);
             (-1..=1).all(|dy| (-1..=1).all(|dx| ok(x + dx * r, y + dy * r)))
         })
