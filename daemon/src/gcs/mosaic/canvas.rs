@@ -142,8 +142,8 @@ impl Canvas {
                     continue;
                 };
                 let i = (y * self.width + x) * 4;
-                for c in 0..3 {
-                    self.rgba[i + c] = px[c].round().clamp(0.0, 255.0) as u8;
+                for (o, v) in self.rgba[i..i + 3].iter_mut().zip(px) {
+                    *o = v.round().clamp(0.0, 255.0) as u8;
                 }
                 self.rgba[i + 3] = 255;
                 n += 1;

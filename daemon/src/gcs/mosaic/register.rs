@@ -57,7 +57,7 @@ impl PoseGuard {
             }
         };
         let r = quad(h) / quad(&self.h_pose);
-        if !(r <= MAX_AREA_RATIO && r >= 1.0 / MAX_AREA_RATIO) {
+        if !(1.0 / MAX_AREA_RATIO..=MAX_AREA_RATIO).contains(&r) {
             return Err(format!(
                 "footprint area {r:.2}x the pose prediction's (bound {MAX_AREA_RATIO}x)"
             ));

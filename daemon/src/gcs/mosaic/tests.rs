@@ -33,12 +33,16 @@ struct Ground {
 
 impl Ground {
     fn aero1() -> Self {
+        Self::aero1_at(0.25)
+    }
+
+    fn aero1_at(gsd: f64) -> Self {
         let (w, h, rgb) = load("aero1.jpg");
         Self {
             w: w as usize,
             h: h as usize,
             rgb,
-            gsd: 0.25,
+            gsd,
             frame: LocalFrame::new(ORIGIN.0, ORIGIN.1),
         }
     }
@@ -364,7 +368,7 @@ fn downscaled(name: &str) -> Vec<u8> {
 }
 
 #[test]
-#[ignore = "not yet passing: aero3 gives only 15-18 matches against aero1 (4 agree), upright or dominant, threshold 2 or 0.5; cause not found yet"]
+#[ignore = "not passing yet: aero3 is a strongly oblique view (horizon visible) turned far from aero1; at 320..640 px the SURF matcher (upright or dominant) finds 15..43 mutual ratio-test matches of which at most 4 agree on a model"]
 fn real_aerial_pair_registers() {
     let mut m = Mosaic::new(MosaicParams::default());
     let pose = pose_at(0.0, 0.0, 100.0, 0.0, 0.0, 0.0);
@@ -457,4 +461,31 @@ fn above_horizon_and_canvas_cap_are_refused_with_reasons() {
         m.registrations()
     );
     assert!(m.size().0 <= 500);
+}
+
+/// Time of one 320×240 keyframe added to a ~1200×900 px mosaic.
+#[test]
+fn adding_to_a_large_mosaic_is_fast() {
+    let ground = Ground::aero1_at(0.5);
+    let mut m = Mosaic::new(MosaicParams::default());
+    for (k, (n, e)) in [(80.0, -115.0), (-80.0, 115.0), (-70.0, 80.0)]
+        .iter()
+        .enumerate()
+    {
+        let pose = pose_at(*n, *e, 80.0, 0.0, 0.0, 0.0);
+        let kf = keyframe(k as u64, ground.render(&pose, &camera()), pose);
+        let t = Instant::now();
+        let r = m.add(&kf);
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        eprintln!(
+            "large mosaic kf {k}: {:?} {} inliers, canvas {:?}, {ms:.0} ms",
+            r.method,
+            r.inliers,
+            m.size()
+        );
+        if k == 2 {
+            assert_eq!(r.method, Method::Homography, "{r:?}");
+            assert!(ms < 1500.0, "{ms:.0} ms");
+        }
+    }
 }
