@@ -238,17 +238,17 @@ fn survey_registers_by_homography_and_beats_the_noisy_pose() {
         ms.iter().copied().fold(f64::INFINITY, f64::min),
         ms.iter().copied().fold(0.0, f64::max)
     );
-    // One registration step is within 2 px; along the row the homographies'
-    // extrapolation over the non-overlapping part accumulates (measured
-    // 1.0, 2.3, 4.0, 6.5, 9.0 px at the worst corner), still far under the
-    // noisy pose's error.
+    // Along the row each homography's extrapolation over the part outside
+    // the overlap adds a little (measured worst corner/centre error 0.8,
+    // 1.3, 1.9, 2.3, 2.5 px at 0.133 m/px), far under the noisy pose's
+    // (29..46 px).
     assert!(
-        first_err <= 2.0,
+        first_err <= 1.5,
         "first registration error {first_err:.2} px"
     );
-    assert!(worst_img <= 12.0, "registration error {worst_img:.2} px");
+    assert!(worst_img <= 3.0, "registration error {worst_img:.2} px");
     assert!(mean_pose >= 10.0, "pose-only error only {mean_pose:.1} px");
-    assert!(mean_pose > 3.0 * worst_img);
+    assert!(mean_pose > 5.0 * worst_img);
 }
 
 #[test]
