@@ -368,7 +368,7 @@ fn downscaled(name: &str) -> Vec<u8> {
 }
 
 #[test]
-#[ignore = "not passing yet: aero3 is a strongly oblique view (horizon visible) turned far from aero1; at 320..640 px the SURF matcher (upright or dominant) finds 15..43 mutual ratio-test matches of which at most 4 agree on a model"]
+#[ignore = "not passing yet: aero3 is a strongly oblique view (horizon visible) turned far from aero1; at 320..640 px, upright or dominant descriptors, and with the keyframe pre-warped by 12 rotations x 0.5..2 scales, the SURF matcher finds at most 23 mutual ratio-test matches of which at most 4 agree on a model"]
 fn real_aerial_pair_registers() {
     let mut m = Mosaic::new(MosaicParams::default());
     let pose = pose_at(0.0, 0.0, 100.0, 0.0, 0.0, 0.0);
