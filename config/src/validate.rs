@@ -360,7 +360,10 @@ fn cameras(c: &mut Ctx, raws: Vec<RawCamera>) -> (Vec<Camera>, Vec<Camera>) {
         }
     }
     if out.is_empty() && !survey.is_empty() {
-        c.err("camera", "at least one ring camera (role = \"ring\") is required");
+        c.err(
+            "camera",
+            "at least one ring camera (role = \"ring\") is required",
+        );
     }
     (out, survey)
 }

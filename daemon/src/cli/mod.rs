@@ -7,6 +7,7 @@ mod calibrate_report;
 mod check_config;
 mod detect;
 mod frames;
+mod gcs;
 mod import;
 mod live;
 mod overlay;
@@ -68,6 +69,8 @@ pub enum Command {
     SimSurvey(sim_survey::SimSurveyArgs),
     /// Attach to a running daemon's camera frames (HALO_IPC_SERVICE_PREFIX, else halo/<vehicle>) and print per-camera rate and latency.
     Frames(frames::FramesArgs),
+    /// The swarm's ground station: every vehicle over Zenoh → vehicles.json, targets.geojson, mosaic.png + .pgw.
+    Gcs(gcs::GcsArgs),
 }
 
 /// Parse, run, and map the outcome to a CONTRACT exit code.
@@ -97,5 +100,6 @@ pub fn main() -> ExitCode {
         Command::SimSurvey(args) => sim_survey::main(args),
         Command::Bench(args) => bench::main(args),
         Command::Frames(args) => frames::main(&args),
+        Command::Gcs(args) => gcs::main(args),
     })
 }

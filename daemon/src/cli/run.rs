@@ -153,7 +153,13 @@ pub fn main(args: RunArgs) -> u8 {
     let Some(runtime) = runtime() else {
         return exit::SOFTWARE;
     };
-    let code = runtime.block_on(serve(cfg, args, record.clone(), live.clone(), swarm.clone()));
+    let code = runtime.block_on(serve(
+        cfg,
+        args,
+        record.clone(),
+        live.clone(),
+        swarm.clone(),
+    ));
     if let Some(l) = live {
         l.close();
     }

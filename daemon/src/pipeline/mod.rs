@@ -13,8 +13,8 @@ pub mod replay;
 mod services;
 pub mod slot;
 mod stitching;
-mod survey;
 pub mod summary;
+mod survey;
 pub mod tally;
 mod vehicle;
 
@@ -452,8 +452,12 @@ impl Pipeline for Daemon {
                             .zip(start.as_ref().map(|(_, s)| Arc::clone(s))),
                     });
                     if !cfg.survey_cameras.is_empty() {
-                        let (cfg, frames, sw, st) =
-                            (Arc::clone(&cfg), frames.clone(), Arc::clone(sw), Arc::clone(&state));
+                        let (cfg, frames, sw, st) = (
+                            Arc::clone(&cfg),
+                            frames.clone(),
+                            Arc::clone(sw),
+                            Arc::clone(&state),
+                        );
                         specs.push(
                             StageSpec::new(
                                 "survey",

@@ -72,7 +72,14 @@ impl Stage for SurveyStage {
                 self.bad += 1;
                 continue;
             };
-            match to_packed(format, h.width, h.height, h.stride, f.pixels(), &mut self.rgb) {
+            match to_packed(
+                format,
+                h.width,
+                h.height,
+                h.stride,
+                f.pixels(),
+                &mut self.rgb,
+            ) {
                 // Grey survey frames would need a 3-channel copy; the
                 // keyframe is RGB only, so they are counted and skipped.
                 Ok(false) => {
@@ -89,7 +96,11 @@ impl Stage for SurveyStage {
                 Ok(true) | Err(_) => {
                     self.bad += 1;
                     if self.bad.is_power_of_two() {
-                        tracing::warn!(camera = *j, bad = self.bad, "survey frame not usable as a keyframe");
+                        tracing::warn!(
+                            camera = *j,
+                            bad = self.bad,
+                            "survey frame not usable as a keyframe"
+                        );
                     }
                 }
             }

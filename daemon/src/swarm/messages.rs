@@ -227,10 +227,16 @@ mod tests {
         let ne = LocalFrame::new(46.0, 5.0).to_ne(lat, lon);
         assert!(ne[0].abs() < 1e-6 && (ne[1] - 100.0).abs() < 1e-6, "{ne:?}");
         // 40° right of a north heading: north-east.
-        let pose = Pose { yaw_deg: 0.0, ..pose };
+        let pose = Pose {
+            yaw_deg: 0.0,
+            ..pose
+        };
         let (lat, lon) = geo_reference(&pose, 40.0, 10.0);
         let ne = LocalFrame::new(46.0, 5.0).to_ne(lat, lon);
-        let want = [10.0 * 40f64.to_radians().cos(), 10.0 * 40f64.to_radians().sin()];
+        let want = [
+            10.0 * 40f64.to_radians().cos(),
+            10.0 * 40f64.to_radians().sin(),
+        ];
         assert!((ne[0] - want[0]).abs() < 1e-6 && (ne[1] - want[1]).abs() < 1e-6);
     }
 

@@ -214,7 +214,11 @@ impl SwarmTap {
     }
 
     fn notify(&self) {
-        *self.shared.wake.lock().unwrap_or_else(PoisonError::into_inner) = true;
+        *self
+            .shared
+            .wake
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner) = true;
         self.shared.ready.notify_one();
     }
 

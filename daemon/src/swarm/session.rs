@@ -52,7 +52,10 @@ impl Join {
         set("mode", json_str(&self.mode))?;
         set("connect/endpoints", json_list(&self.connect))?;
         set("listen/endpoints", json_list(&self.listen))?;
-        set("scouting/multicast/enabled", self.multicast_scouting.to_string())?;
+        set(
+            "scouting/multicast/enabled",
+            self.multicast_scouting.to_string(),
+        )?;
         // Keep retrying a GCS that is not up yet, instead of giving up.
         set("connect/exit_on_failure", "false".into())?;
         set("listen/exit_on_failure", "true".into())?;

@@ -18,6 +18,9 @@ struct Frame {
 struct Obstacle {
     class: String,
     bearing_deg: f64,
+    #[serde(default)]
+    elevation_deg: f64,
+    /// From the body origin to the billboard: slant, not horizontal.
     range_m: f64,
 }
 
@@ -51,7 +54,8 @@ impl TruthTable {
                         class_id: u16::try_from(class_id).unwrap_or(u16::MAX),
                         score: 1.0,
                         bearing_deg: o.bearing_deg as f32,
-                        range_m: o.range_m as f32,
+                        // Targets carry horizontal range, as avoidance's do.
+                        range_m: (o.range_m * o.elevation_deg.to_radians().cos()) as f32,
                         range_sigma_m: 0.0,
                     })
                 })

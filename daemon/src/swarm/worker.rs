@@ -75,10 +75,20 @@ impl Worker {
         let session = Join::from_swarm(sw).open()?;
         let v = sw.vehicle_id.clone();
         let json = || Encoding::APPLICATION_JSON;
-        let status = declare(&session, key(&v, "status"), json(), Priority::InteractiveHigh)?;
+        let status = declare(
+            &session,
+            key(&v, "status"),
+            json(),
+            Priority::InteractiveHigh,
+        )?;
         let pose = declare(&session, key(&v, "pose"), json(), Priority::DataHigh)?;
         let targets = declare(&session, key(&v, "targets"), json(), Priority::DataHigh)?;
-        let keyframe = declare(&session, key(&v, "keyframe"), Encoding::IMAGE_JPEG, Priority::DataLow)?;
+        let keyframe = declare(
+            &session,
+            key(&v, "keyframe"),
+            Encoding::IMAGE_JPEG,
+            Priority::DataLow,
+        )?;
         let reply = serde_json::to_vec(&config_reply(cfg, sw)).unwrap_or_default();
         let ck = key(&v, "config");
         let config = session
@@ -155,7 +165,11 @@ impl Worker {
     }
 
     fn wait(&self, d: Duration) {
-        let g = self.shared.wake.lock().unwrap_or_else(PoisonError::into_inner);
+        let g = self
+            .shared
+            .wake
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner);
         let (mut g, _) = self
             .shared
             .ready
@@ -165,7 +179,11 @@ impl Worker {
     }
 
     fn take_frame(&mut self) -> bool {
-        let mut g = self.shared.frame.lock().unwrap_or_else(PoisonError::into_inner);
+        let mut g = self
+            .shared
+            .frame
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner);
         if !g.pending {
             return false;
         }
@@ -175,7 +193,11 @@ impl Worker {
     }
 
     fn take_keyframe(&mut self) -> bool {
-        let mut g = self.shared.keyframe.lock().unwrap_or_else(PoisonError::into_inner);
+        let mut g = self
+            .shared
+            .keyframe
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner);
         if !g.pending {
             return false;
         }
@@ -281,7 +303,9 @@ impl Worker {
         let Some(pose) = pose_of(&self.frame.vehicle) else {
             return;
         };
-        if self.cfg.swarm.as_ref().map(|s| s.targets_from) == Some(halo_config::TargetsFrom::GroundTruth) {
+        if self.cfg.swarm.as_ref().map(|s| s.targets_from)
+            == Some(halo_config::TargetsFrom::GroundTruth)
+        {
             self.fill_truth(a);
         }
         let classes = &self.cfg.detector.classes;
@@ -304,7 +328,9 @@ impl Worker {
 
     /// Replaces the slot's targets with the recording's truth at its time.
     fn fill_truth(&mut self, a: &Attached) {
-        let Some((path, start)) = &a.replay else { return };
+        let Some((path, start)) = &a.replay else {
+            return;
+        };
         if self.truth.is_none() {
             match TruthTable::load(path, &self.cfg.detector.classes) {
                 Ok(t) => self.truth = Some(t),
@@ -330,10 +356,18 @@ impl Worker {
         let Some(pose) = pose_of(&self.kf.vehicle) else {
             return;
         };
-        let Some(sw) = self.cfg.swarm.clone() else { return };
-        let (name, w, h, model) = match self.kf.survey.and_then(|i| self.cfg.survey_cameras.get(i)) {
+        let Some(sw) = self.cfg.swarm.clone() else {
+            return;
+        };
+        let (name, w, h, model) = match self.kf.survey.and_then(|i| self.cfg.survey_cameras.get(i))
+        {
             Some(c) => (c.name.clone(), c.width, c.height, Some(c.clone())),
-            None => ("panorama".to_string(), self.cfg.panorama.width, self.cfg.panorama.height, None),
+            None => (
+                "panorama".to_string(),
+                self.cfg.panorama.width,
+                self.cfg.panorama.height,
+                None,
+            ),
         };
         let (sw_w, sw_h) = scaled(w, h, sw.keyframe_width);
         if self.kf.rgb.len() < w as usize * h as usize * 3 {
@@ -342,7 +376,12 @@ impl Worker {
         downscale(&self.kf.rgb, w, h, &mut self.small, sw_w, sw_h);
         self.jpeg.clear();
         let enc = jpeg_encoder::Encoder::new(&mut self.jpeg, sw.keyframe_quality);
-        if let Err(e) = enc.encode(&self.small, sw_w as u16, sw_h as u16, jpeg_encoder::ColorType::Rgb) {
+        if let Err(e) = enc.encode(
+            &self.small,
+            sw_w as u16,
+            sw_h as u16,
+            jpeg_encoder::ColorType::Rgb,
+        ) {
             tracing::warn!(error = %e, "swarm: keyframe not encoded");
             return;
         }
@@ -537,7 +576,7 @@ mod tests {
         let mut dst = Vec::new();
         downscale(&src, 4, 2, &mut dst, 2, 1);
         // Pixel 0 averages source pixels (0,0) (1,0) (0,1) (1,1), channel 0.
-        let want = (0 + 30 + 120 + 150) / 4;
+        let want = (30 + 120 + 150) / 4; // (0 + 30 + 120 + 150) / 4
         assert_eq!(dst.len(), 6);
         assert_eq!(u32::from(dst[0]), want);
     }

@@ -337,18 +337,29 @@ fn global_position_int_is_kept_whole_for_the_swarm() {
         vz: 12,
         hdg: 9_000,
     };
-    i.handle(&header(1, 1), &MavMessage::GLOBAL_POSITION_INT(g.clone()), 2 * S);
+    i.handle(
+        &header(1, 1),
+        &MavMessage::GLOBAL_POSITION_INT(g.clone()),
+        2 * S,
+    );
     let v = i.snapshot();
     assert_eq!(v.global.rx_ns, 2 * S);
     let p = v.global.value;
     assert!(p.has_fix());
     assert!((p.lat_deg() - 47.397_742).abs() < 1e-9 && (p.lon_deg() - 8.545_594).abs() < 1e-9);
     assert_eq!((p.alt_mm, p.relative_alt_mm), (488_123, 25_004));
-    assert_eq!((p.vx_cms, p.vy_cms, p.vz_cms, p.hdg_cdeg), (-150, 320, 12, 9_000));
+    assert_eq!(
+        (p.vx_cms, p.vy_cms, p.vz_cms, p.hdg_cdeg),
+        (-150, 320, 12, 9_000)
+    );
     assert!((v.global_relative_m.value - 25.004).abs() < 1e-4);
     // Another system's position is not this vehicle's.
     let mut other = g;
     other.lat = 1;
-    i.handle(&header(42, 1), &MavMessage::GLOBAL_POSITION_INT(other), 3 * S);
+    i.handle(
+        &header(42, 1),
+        &MavMessage::GLOBAL_POSITION_INT(other),
+        3 * S,
+    );
     assert_eq!(i.snapshot().global.value.lat_e7, 473_977_420);
 }
