@@ -149,8 +149,30 @@ fn four_vehicles_and_a_ground_station() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("gcs");
     let port = free_port();
+    let live = free_port();
+    // An independent Foxglove WebSocket client on the station's live view.
+    let python = std::env::var("HALO_PYTHON").unwrap_or_else(|_| "python3".into());
+    let client = Command::new(python)
+        .arg(root().join("tests/peers/foxglove_live.py"))
+        .args([
+            "collect",
+            &format!("ws://127.0.0.1:{live}"),
+            "--timeout",
+            "45",
+            "--out",
+        ])
+        .arg(dir.path().join("live.json"))
+        .spawn()
+        .unwrap();
     let gcs = Command::new(env!("CARGO_BIN_EXE_halo"))
-        .args(["gcs", "--listen", &format!("tcp/127.0.0.1:{port}"), "--out"])
+        .args([
+            "gcs",
+            "--listen",
+            &format!("tcp/127.0.0.1:{port}"),
+            "--live",
+            &live.to_string(),
+            "--out",
+        ])
         .arg(&out)
         .args(["--stale-after", "2", "--duration", "120"])
         // The D/P test must refuse this keyframe's (corrupted) homography.
@@ -394,6 +416,42 @@ fn four_vehicles_and_a_ground_station() {
         !low.is_empty(),
         "uav-3's low-texture keyframes fall back to the pose: {methods:?}"
     );
+
+    // The live view: the same fused targets as GeoJSON, every vehicle's
+    // LocationFix, the mosaic as PNG, decoded with the advertised schemas.
+    let got = client.wait_with_output().unwrap();
+    assert!(got.status.success(), "live client: {got:?}");
+    let lv = read(&dir.path().join("live.json"));
+    let ch = &lv["channels"];
+    assert_eq!(ch["/gcs/targets"]["schemaName"], "foxglove.GeoJSON", "{ch}");
+    assert_eq!(
+        ch["/gcs/vehicles"]["schemaName"], "foxglove.LocationFix",
+        "{ch}"
+    );
+    assert_eq!(
+        ch["/gcs/mosaic"]["schemaName"], "foxglove.CompressedImage",
+        "{ch}"
+    );
+    let last = lv["gcs_targets"]
+        .as_array()
+        .and_then(|v| v.last())
+        .cloned()
+        .unwrap_or_default();
+    let car_live = last["features"].as_array().into_iter().flatten().any(|f| {
+        f["properties"]["class"] == "car"
+            && f["properties"]["vehicles"].as_array().map(Vec::len) == Some(2)
+    });
+    assert!(car_live, "the fused car over the live view: {last}");
+    let ids: std::collections::BTreeSet<&str> = lv["gcs_vehicles"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|v| v["id"].as_str())
+        .collect();
+    assert_eq!(ids.len(), 4, "{ids:?}");
+    assert!(lv["gcs_mosaic"]
+        .as_array()
+        .is_some_and(|m| !m.is_empty() && m[0]["format"] == "png"));
 
     // Bandwidth per vehicle against its budget; every keyframe received
     // was registered or its drop counted.

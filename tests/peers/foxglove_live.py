@@ -131,6 +131,14 @@ def summarise(topic, m, out):
         out["logs"].append({"level": m.level, "message": m.message, "name": m.name})
     elif topic == "/halo/latency":
         out["latency"].append(m)
+    elif topic == "/gcs/targets":
+        out.setdefault("gcs_targets", []).append(json.loads(m.geojson))
+    elif topic == "/gcs/vehicles":
+        out.setdefault("gcs_vehicles", []).append(
+            {"id": m.frame_id, "lat": m.latitude, "lon": m.longitude, "heading": m.heading})
+    elif topic == "/gcs/mosaic":
+        w, h = Image.open(io.BytesIO(m.data)).size
+        out.setdefault("gcs_mosaic", []).append({"format": m.format, "width": w, "height": h})
 
 
 def collect(a):

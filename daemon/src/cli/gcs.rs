@@ -50,6 +50,10 @@ pub struct GcsArgs {
     /// Mosaic ground resolution, metres per pixel [default: from the first keyframe].
     #[arg(long)]
     pub gsd_m: Option<f64>,
+    /// Serve targets, vehicles and the mosaic over the Foxglove WebSocket
+    /// protocol on IP:PORT, or PORT on loopback (Foxglove's Map panel).
+    #[arg(long)]
+    pub live: Option<String>,
 }
 
 pub fn main(a: GcsArgs) -> u8 {
@@ -76,6 +80,20 @@ pub fn main(a: GcsArgs) -> u8 {
     if listen.is_empty() && a.connect.is_empty() {
         listen.push(DEFAULT_LISTEN.to_string());
     }
+    let live = match a.live.as_deref().map(parse_live) {
+        None => None,
+        Some(None) => {
+            eprintln!("halo gcs: --live must be IP:PORT or PORT (loopback)");
+            return exit::USAGE;
+        }
+        Some(Some(addr)) => match crate::gcs::live::GcsLive::start(addr) {
+            Ok(l) => Some(Arc::new(l)),
+            Err(e) => {
+                eprintln!("halo gcs: --live {addr}: {e}");
+                return super::tool_io::CANT_CREATE;
+            }
+        },
+    };
     let mut mosaic = MosaicParams::default();
     if let Some(g) = a.gsd_m {
         mosaic.gsd_m = g;
@@ -95,6 +113,7 @@ pub fn main(a: GcsArgs) -> u8 {
         },
         mosaic,
         tty: std::io::stderr().is_terminal(),
+        live: live.clone(),
     };
     let stop = Arc::new(AtomicBool::new(false));
     if let Err(e) = watch_signals(Arc::clone(&stop)) {
@@ -102,7 +121,11 @@ pub fn main(a: GcsArgs) -> u8 {
         return exit::SOFTWARE;
     }
     tracing::info!(listen = ?listen, connect = ?a.connect, out = %a.out.display(), "ground station up");
-    match station::run(&p, &stop, a.duration.map(Duration::from_secs_f64)) {
+    let result = station::run(&p, &stop, a.duration.map(Duration::from_secs_f64));
+    if let Some(l) = live {
+        l.close();
+    }
+    match result {
         Ok(s) => {
             eprintln!(
                 "halo gcs: {} vehicles, {} targets, {} keyframes, {} messages",
@@ -118,6 +141,15 @@ pub fn main(a: GcsArgs) -> u8 {
             }
         }
     }
+}
+
+/// A bare port binds loopback: the default never exposes the station.
+fn parse_live(a: &str) -> Option<std::net::SocketAddr> {
+    a.parse().ok().or_else(|| {
+        a.parse::<u16>()
+            .ok()
+            .map(|p| std::net::SocketAddr::from((std::net::Ipv4Addr::LOCALHOST, p)))
+    })
 }
 
 /// SIGTERM/SIGINT set `stop` (on a thread with a small runtime of its own).

@@ -3,6 +3,7 @@
 //! Zenoh.
 
 pub mod fusion;
+pub mod live;
 pub mod mosaic;
 pub mod station;
 pub mod table;

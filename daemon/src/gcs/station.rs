@@ -49,6 +49,8 @@ pub struct StationParams {
     pub mosaic: MosaicParams,
     /// Print the vehicle table every second (a terminal), else every 10 s.
     pub tty: bool,
+    /// `--live`: the Foxglove view of targets, vehicles and the mosaic.
+    pub live: Option<Arc<super::live::GcsLive>>,
 }
 
 /// A message off the air, as the callback queued it.
@@ -143,16 +145,17 @@ pub fn run(
     let kf_count = Arc::new(AtomicU64::new(0));
     let mosaic_stop = Arc::new(AtomicBool::new(false));
     let mosaic = {
-        let (params, out, drops, count, stop) = (
+        let (params, out, drops, count, stop, live) = (
             p.mosaic,
             p.out.clone(),
             Arc::clone(&drops),
             Arc::clone(&kf_count),
             Arc::clone(&mosaic_stop),
+            p.live.clone(),
         );
         std::thread::Builder::new()
             .name("halo-gcs-mosaic".into())
-            .spawn(move || mosaic_loop(&krx, params, &out, &drops, &count, &stop))
+            .spawn(move || mosaic_loop(&krx, params, &out, &drops, &count, &stop, live.as_deref()))
             .map_err(GcsError::Thread)?
     };
     let mut st = State::new(p, Arc::clone(&drops));
@@ -179,6 +182,9 @@ pub fn run(
                 .unwrap_or_else(PoisonError::into_inner)
                 .clone();
             st.write(&cfgs, started.elapsed().as_secs_f64())?;
+            if let Some(l) = &p.live {
+                st.publish(l);
+            }
             next_write = now + Duration::from_secs(1);
         }
         if now >= next_table && !done {
@@ -337,6 +343,21 @@ impl State {
         }
     }
 
+    fn publish(&self, live: &super::live::GcsLive) {
+        live.targets(&self.fusion.geojson());
+        for (id, v) in &self.vehicles {
+            if let Some(p) = &v.pose {
+                live.vehicle(
+                    id,
+                    p.pose.lat_deg,
+                    p.pose.lon_deg,
+                    p.pose.amsl_m,
+                    p.pose.yaw_deg,
+                );
+            }
+        }
+    }
+
     fn bad(&self) {
         self.drops.undecodable.fetch_add(1, Ordering::Relaxed);
     }
@@ -424,6 +445,7 @@ fn mosaic_loop(
     drops: &Drops,
     count: &AtomicU64,
     stop: &AtomicBool,
+    live: Option<&super::live::GcsLive>,
 ) -> usize {
     let mut mosaic = Mosaic::new(params);
     let corrupt = corrupt_target();
@@ -483,6 +505,12 @@ fn mosaic_loop(
         if dirty && (stopping || last_write.elapsed() >= Duration::from_secs(1)) {
             if let Err(e) = mosaic.write(out) {
                 tracing::warn!(error = %e, "mosaic not written");
+            }
+            if let Some(l) = live {
+                match mosaic.png_bytes() {
+                    Ok(png) => l.mosaic(png),
+                    Err(e) => tracing::debug!(error = %e, "mosaic not sent"),
+                }
             }
             if let Err(e) = write_json(
                 &out.join("keyframes.json"),
