@@ -131,8 +131,6 @@ pub fn main(args: ReplayArgs) -> u8 {
     let Some(runtime) = super::run::runtime() else {
         return exit::SOFTWARE;
     };
-    // Survey cameras are replayed too, and end with the ring.
-    let cameras = (cfg.cameras.len() + cfg.survey_cameras.len()) as u64;
     let virtual_time = speed.is_none();
     let watched = live.clone();
     let code = runtime.block_on(async move {
@@ -159,6 +157,12 @@ pub fn main(args: ReplayArgs) -> u8 {
             }
             loop {
                 tokio::time::sleep(Duration::from_millis(50)).await;
+                // Every capture stage (ring and survey) has ended; none
+                // counted yet means the graph has not started.
+                let cameras = match c.capture_stages.load(Ordering::Relaxed) {
+                    0 => u64::MAX,
+                    n => n,
+                };
                 let ended = c.sources_ended.load(Ordering::Relaxed) >= cameras;
                 let last = c.last_set_ns.load(Ordering::Relaxed);
                 let done = c.last_processed_set_ns.load(Ordering::Relaxed);

@@ -61,6 +61,8 @@ pub struct Counters {
     pub camera_ok_ns: [AtomicU64; 8],
     /// Replay passes ended, all cameras together.
     pub sources_ended: AtomicU64,
+    /// Capture stages the graph runs (ring and survey; 0 until it starts).
+    pub capture_stages: AtomicU64,
     /// The stitch stage has subscribed and takes frames.
     pub stitch_ready: AtomicBool,
     /// Heap allocations per frame of the capture threads (all cameras).
@@ -168,6 +170,13 @@ fn read_mode(salvage: bool) -> ReadMode {
     }
 }
 
+/// Whether a recording holds frames of camera `index`.
+fn has_camera(path: &std::path::Path, index: usize, opts: &Options) -> bool {
+    halo_hal::recording::RecordingReader::open(path, read_mode(opts.salvage))
+        .and_then(|mut r| r.find_camera(index))
+        .is_ok_and(|c| c.is_some())
+}
+
 /// Where camera i comes from, and the replay epoch shared by a recording.
 fn sources(
     cfg: &Airframe,
@@ -179,6 +188,14 @@ fn sources(
     let mut out = Vec::with_capacity(cfg.cameras.len() + cfg.survey_cameras.len());
     for (i, c) in cfg.file_cameras().enumerate() {
         let path = match (&opts.replay, &c.source) {
+            (Some(p), _) | (None, CameraSource::Replay(p))
+                if i >= cfg.cameras.len() && !has_camera(p, i, opts) =>
+            {
+                // A recording made without the survey camera (`halo run
+                // --record` keeps the ring only): replay it without one.
+                tracing::warn!(camera = %c.name, recording = %p.display(), "the recording has no frames of this survey camera: no keyframes from it");
+                continue;
+            }
             (Some(p), _) | (None, CameraSource::Replay(p)) => p.clone(),
             (None, CameraSource::V4l2(_)) => {
                 let mut o = halo_hal::camera::v4l2::V4l2Options::from_config(c, &cfg.supervisor)
@@ -346,8 +363,17 @@ impl Pipeline for Daemon {
             );
             let slot = Arc::new(PanoSlot::new(cfg.panorama.width, cfg.panorama.height));
             let mut specs = Vec::new();
+            self.counters
+                .capture_stages
+                .store(sources.len() as u64, Ordering::Relaxed);
             for (i, source) in sources.into_iter().enumerate() {
                 let (frames, counters) = (frames.clone(), Arc::clone(&self.counters));
+                // A replayed camera's own index (a skipped survey camera
+                // leaves a gap); V4L2 sources are never skipped.
+                let i = match &source {
+                    Source::Replay { index, .. } => *index,
+                    Source::V4l2(_) => i,
+                };
                 let camera = u32::try_from(i).unwrap_or(u32::MAX);
                 let what = match &source {
                     Source::V4l2(o) => o.path.display().to_string(),

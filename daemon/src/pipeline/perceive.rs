@@ -416,3 +416,42 @@ impl Stage for PerceiveStage {
         Ok(Step::Busy)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::swarm_targets;
+    use crate::avoid::Track;
+
+    fn track(id: u32, class_id: u16, bearing_deg: f32) -> Track {
+        Track {
+            id,
+            class_id,
+            hits: 5,
+            misses: 0,
+            confirmed: true,
+            position_m: [0.0, 0.0],
+            relative_velocity_mps: [0.0, 0.0],
+            bearing_deg,
+            range_m: 7.7,
+            range_sigma_m: 0.4,
+            half_width_deg: 2.0,
+            ttc_s: None,
+        }
+    }
+
+    #[test]
+    fn a_track_takes_the_score_of_its_own_detection_across_the_seam() {
+        let tracks = [track(3, 0, 359.0), track(4, 2, 200.0)];
+        // Person at 1° (the other side of 0°), a car elsewhere, a person far off.
+        let scores = [(0, 1.0, 0.8), (2, 120.0, 0.9), (0, 90.0, 0.95)];
+        let t = swarm_targets(tracks.iter(), &scores);
+        assert_eq!(t.len(), 2);
+        assert_eq!((t[0].track, t[0].score), (3, 0.8));
+        assert_eq!(
+            (t[0].bearing_deg, t[0].range_m, t[0].range_sigma_m),
+            (359.0, 7.7, 0.4)
+        );
+        // No detection near the car's track this frame: it coasts, score 0.
+        assert_eq!((t[1].track, t[1].score), (4, 0.0));
+    }
+}

@@ -240,6 +240,104 @@ mod tests {
         assert!((ne[0] - want[0]).abs() < 1e-6 && (ne[1] - want[1]).abs() < 1e-6);
     }
 
+    /// docs/swarm-schema.json and these types name the same keys.
+    #[test]
+    fn the_schema_file_lists_every_key_the_types_write() {
+        let schema: serde_json::Value =
+            serde_json::from_str(include_str!("../../../docs/swarm-schema.json"))
+                .unwrap_or_default();
+        let pose = Pose::default();
+        let samples = [
+            (
+                "Status",
+                serde_json::to_value(Status {
+                    vehicle: "v".into(),
+                    t_s: 0.0,
+                    uptime_s: 0.0,
+                    status: "ACTIVE".into(),
+                    reason: String::new(),
+                    fps: 0.0,
+                    cameras: vec![],
+                    cameras_ok: vec![],
+                    link: LinkStatus::default(),
+                    dropped: Dropped::default(),
+                    sent_bytes: 0,
+                    budget_kbps: 0.0,
+                    version: String::new(),
+                }),
+            ),
+            (
+                "PoseMsg",
+                serde_json::to_value(PoseMsg {
+                    vehicle: "v".into(),
+                    t_s: 0.0,
+                    pose,
+                }),
+            ),
+            (
+                "TargetsMsg",
+                serde_json::to_value(TargetsMsg {
+                    vehicle: "v".into(),
+                    t_s: 0.0,
+                    frame: 0,
+                    targets: vec![],
+                }),
+            ),
+            (
+                "KeyframeMeta",
+                serde_json::to_value(KeyframeMeta {
+                    vehicle: "v".into(),
+                    seq: 0,
+                    t_s: 0.0,
+                    camera: "down".into(),
+                    width: 1,
+                    height: 1,
+                    pose,
+                    camera_model: CameraModel::Cylindrical {
+                        top_deg: 0.0,
+                        bottom_deg: 0.0,
+                    },
+                    recording_t_s: Some(0.0),
+                }),
+            ),
+        ];
+        for (name, v) in samples {
+            let v = v.unwrap_or_default();
+            let def = &schema["$defs"][name];
+            let props = def["properties"].as_object().cloned().unwrap_or_default();
+            let keys = v.as_object().cloned().unwrap_or_default();
+            for k in keys.keys() {
+                assert!(
+                    props.contains_key(k),
+                    "{name}.{k} missing from docs/swarm-schema.json"
+                );
+            }
+            for r in def["required"].as_array().into_iter().flatten() {
+                assert!(
+                    keys.contains_key(r.as_str().unwrap_or_default()),
+                    "{name} lacks required {r}"
+                );
+            }
+        }
+        let target = serde_json::to_value(Target {
+            track: 0,
+            class: String::new(),
+            class_id: 0,
+            score: 0.0,
+            lat_deg: 0.0,
+            lon_deg: 0.0,
+            alt_m: 0.0,
+            bearing_deg: 0.0,
+            range_m: 0.0,
+            uncertainty_m: 0.0,
+        })
+        .unwrap_or_default();
+        let props = &schema["$defs"]["Target"]["properties"];
+        for k in target.as_object().into_iter().flatten().map(|(k, _)| k) {
+            assert!(props.get(k).is_some(), "Target.{k} missing from the schema");
+        }
+    }
+
     #[test]
     fn keyframe_meta_names_its_camera_model() {
         let m = CameraModel::Cylindrical {
