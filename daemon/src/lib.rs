@@ -16,6 +16,7 @@ pub mod latency;
 pub mod live;
 pub mod logging;
 pub mod notify;
+pub mod pace;
 pub mod pipeline;
 pub mod progress;
 pub mod run;

@@ -87,6 +87,33 @@ pub(super) fn decode_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>), String> {
     Ok((rgb.width(), rgb.height(), rgb.into_raw()))
 }
 
+/// One rendered frame set: every camera's RGB24 image, then its truth.
+pub(super) fn write_frame_set<'c>(
+    w: &mut RecordingWriter,
+    n: u32,
+    ts: u64,
+    frames: &[Vec<u8>],
+    cams: impl IntoIterator<Item = &'c halo_config::Camera>,
+    truth: &impl serde::Serialize,
+) -> Result<(), String> {
+    for (i, (img, c)) in frames.iter().zip(cams).enumerate() {
+        w.write_raw(
+            i,
+            n,
+            ts,
+            PixelFormat::Rgb24,
+            c.width,
+            c.height,
+            c.width * 3,
+            img,
+        )
+        .map_err(|e| e.to_string())?;
+    }
+    let json = serde_json::to_vec(truth).map_err(|e| e.to_string())?;
+    w.write_json(JsonTopic::GroundTruth, n, ts, &json)
+        .map_err(|e| e.to_string())
+}
+
 pub fn main(a: SimRigArgs) -> u8 {
     match sim_rig(a) {
         Ok(()) => exit::OK,
@@ -181,22 +208,7 @@ fn write(
         progress.inc(1);
         let truth = rig.render(n, &mut frames).map_err(|e| e.to_string())?;
         let ts = rig.timestamp_ns(n);
-        for (i, (img, c)) in frames.iter().zip(&af.cameras).enumerate() {
-            w.write_raw(
-                i,
-                n,
-                ts,
-                PixelFormat::Rgb24,
-                c.width,
-                c.height,
-                c.width * 3,
-                img,
-            )
-            .map_err(|e| e.to_string())?;
-        }
-        let json = serde_json::to_vec(&truth).map_err(|e| e.to_string())?;
-        w.write_json(JsonTopic::GroundTruth, n, ts, &json)
-            .map_err(|e| e.to_string())?;
+        write_frame_set(&mut w, n, ts, &frames, &af.cameras, &truth)?;
         if let Some(alt) = a.altitude_m {
             let state = serde_json::json!({
                 "t_s": ts as f64 * 1e-9, "roll_deg": 0.0, "pitch_deg": 0.0, "yaw_deg": 0.0,

@@ -3,14 +3,13 @@
 //! cameras, `/ground_truth`, the noisy reported `/vehicle_state`) and
 //! `truth.json` with the true poses, targets and aerial.
 
-use super::sim_rig::{decode_rgb, decode_rgba, parse_rgb, Projection};
+use super::sim_rig::{decode_rgb, decode_rgba, parse_rgb, write_frame_set, Projection};
 use crate::exit;
 use crate::sim::scenario::VehicleSpec;
 use crate::sim::survey_truth::{document, VehicleTruth, World};
 use crate::sim::{parse_scenario, Aerial, Patch, Photo, RigOptions, SwarmVehicle, Target};
 use crate::stitch::render::SourceProjection;
 use clap::Args;
-use halo_hal::camera::PixelFormat;
 use halo_hal::recording::{CameraInfo, JsonTopic, RecordingInfo, RecordingWriter, WriterOptions};
 use std::path::{Path, PathBuf};
 
@@ -283,22 +282,7 @@ fn write_vehicle(
             .render(n, &pose, world.aerial, world.targets, &mut frames)
             .map_err(|e| e.to_string())?;
         let ts = sim.timestamp_ns(n);
-        for (i, (img, c)) in frames.iter().zip(&cams).enumerate() {
-            w.write_raw(
-                i,
-                n,
-                ts,
-                PixelFormat::Rgb24,
-                c.width,
-                c.height,
-                c.width * 3,
-                img,
-            )
-            .map_err(|e| e.to_string())?;
-        }
-        let json = serde_json::to_vec(&gt).map_err(|e| e.to_string())?;
-        w.write_json(JsonTopic::GroundTruth, n, ts, &json)
-            .map_err(|e| e.to_string())?;
+        write_frame_set(&mut w, n, ts, &frames, cams.iter().copied(), &gt)?;
         let rep = v.reported(&pose, n);
         let (lat, lon) = frame_ll.to_lat_lon([rep.north_m, rep.east_m]);
         let state = serde_json::json!({

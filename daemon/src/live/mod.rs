@@ -156,9 +156,8 @@ impl Scale {
 pub struct LiveTap {
     shared: Arc<Shared>,
     scale: Scale,
-    period_ns: u64,
-    /// Capture time from which the next frame set is due (0 = the first is).
-    next_ns: AtomicU64,
+    /// When the next frame set is due, by capture time.
+    due: crate::pace::Due,
     addr: SocketAddr,
     worker: Mutex<Option<std::thread::JoinHandle<()>>>,
     server: Mutex<Option<foxglove::WebSocketServerHandle>>,
@@ -221,8 +220,7 @@ impl LiveTap {
         Ok(Self {
             shared,
             scale,
-            period_ns: (1e9 / live.rate_hz.max(0.01)) as u64,
-            next_ns: AtomicU64::new(0),
+            due: crate::pace::Due::new(live.rate_hz),
             addr: bound,
             worker: Mutex::new(Some(worker)),
             server: Mutex::new(Some(server)),
@@ -255,8 +253,7 @@ impl LiveTap {
     /// skipped (not due) or dropped and counted (worker busy). Never waits.
     pub fn offer(&self, o: &Offer<'_>) {
         let stamp = o.pano.stamp_ns;
-        let next = self.next_ns.load(Ordering::Relaxed);
-        if stamp < next {
+        if !self.due.is_due(stamp) {
             return;
         }
         let mut g = match self.shared.slot.try_lock() {
@@ -271,15 +268,7 @@ impl LiveTap {
             self.shared.dropped.fetch_add(1, Ordering::Relaxed);
             return;
         }
-        // Due again one period after this one (or after `next`, if the
-        // stamps run steadily), so the rate holds without drift.
-        let from = if stamp.saturating_sub(next) < self.period_ns {
-            next
-        } else {
-            stamp
-        };
-        self.next_ns
-            .store(from.saturating_add(self.period_ns), Ordering::Relaxed);
+        self.due.taken(stamp);
         fill(&mut g.frame, o, &self.scale);
         g.pending = true;
         drop(g);

@@ -18,6 +18,7 @@ mod truth;
 mod worker;
 
 use crate::health::Health;
+use crate::pace::Due;
 use crate::pipeline::replay::ReplayStart;
 use crate::pipeline::Counters;
 use halo_hal::link::{LinkState, VehicleSnapshot};
@@ -100,37 +101,6 @@ struct Shared {
     /// Offers replaced before the worker took them.
     busy: AtomicU64,
     attached: Mutex<Option<Attached>>,
-}
-
-/// Capture-time pacing of one kind of offer (no drift at a steady rate).
-#[derive(Debug)]
-struct Due {
-    period_ns: u64,
-    next_ns: AtomicU64,
-}
-
-impl Due {
-    fn new(hz: f64) -> Self {
-        Self {
-            period_ns: (1e9 / hz.max(0.001)) as u64,
-            next_ns: AtomicU64::new(0),
-        }
-    }
-
-    fn is_due(&self, stamp: u64) -> bool {
-        stamp >= self.next_ns.load(Ordering::Relaxed)
-    }
-
-    fn taken(&self, stamp: u64) {
-        let next = self.next_ns.load(Ordering::Relaxed);
-        let from = if stamp.saturating_sub(next) < self.period_ns {
-            next
-        } else {
-            stamp
-        };
-        self.next_ns
-            .store(from.saturating_add(self.period_ns), Ordering::Relaxed);
-    }
 }
 
 /// The running swarm member: one per process, outliving reloads.
