@@ -119,8 +119,6 @@ fn downscaled(name: &str) -> Vec<u8> {
     image::imageops::resize(&img, KW, KH, image::imageops::FilterType::Triangle).into_raw()
 }
 
-#[test]
-#[test]
 /// The real opencv-doc pair: aero3 is a strongly oblique view (horizon
 /// visible) turned far from aero1. The matcher does not register it (at
 /// 320..640 px, upright or dominant descriptors, and pre-warped by 12
@@ -128,6 +126,7 @@ fn downscaled(name: &str) -> Vec<u8> {
 /// at most 4 agreeing on a model), so what must hold is that real imagery
 /// it cannot register is refused with the reason, not placed by a wrong
 /// model: the pose places it.
+#[test]
 fn real_oblique_pair_is_refused_not_misregistered() {
     let mut m = Mosaic::new(MosaicParams::default());
     let pose = pose_at(0.0, 0.0, 100.0, 0.0, 0.0, 0.0);
