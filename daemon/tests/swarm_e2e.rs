@@ -52,14 +52,23 @@ fn read(p: &Path) -> Value {
         .unwrap_or(Value::Null)
 }
 
+/// A radio budget that cannot carry every keyframe (one ~13 KB JPEG a
+/// second is ~100 kbit/s): uav-1's.
+const TIGHT_KBPS: f64 = 40.0;
+
 /// The vehicle's airframe, pointed at this test's station.
 fn airframe(dir: &Path, id: &str, port: u16) -> PathBuf {
     let shipped = root().join(format!("tests/fixtures/swarm/vehicle-{id}.toml"));
     let p = dir.join(format!("{id}.toml"));
+    let budget = if id == "uav-1" {
+        format!("budget-kbps = {TIGHT_KBPS}\n")
+    } else {
+        String::new()
+    };
     std::fs::write(
         &p,
         format!(
-            "include = [{:?}]\n[swarm]\nconnect = [\"tcp/127.0.0.1:{port}\"]\n",
+            "include = [{:?}]\n[swarm]\nconnect = [\"tcp/127.0.0.1:{port}\"]\n{budget}",
             shipped.canonicalize().unwrap()
         ),
     )
@@ -291,7 +300,7 @@ fn four_vehicles_and_a_ground_station() {
     assert!(image::open(out.join("mosaic.png")).is_ok());
     let regs = read(&out.join("keyframes.json"));
     let regs = regs.as_array().unwrap();
-    assert!(regs.len() >= 40, "{} keyframes registered", regs.len());
+    assert!(regs.len() >= 30, "{} keyframes registered", regs.len());
     let first_ns = |id: &str| {
         halo_hal::recording::camera_span(&rec(id), halo_hal::recording::ReadMode::Strict)
             .unwrap()
@@ -482,9 +491,20 @@ fn four_vehicles_and_a_ground_station() {
                 .map(|(k, t)| (k.clone(), t["kbps"].as_f64().unwrap_or(0.0).round()))
                 .collect::<Vec<_>>()
         );
-        assert!(
-            kbps <= 250.0 * 1.05,
-            "{id} over its 250 kbit/s budget: {kbps:.1}"
-        );
+        let budget = if id == "uav-1" { TIGHT_KBPS } else { 250.0 };
+        // The bucket starts full (a 2 s burst) and status is never held
+        // back: over a run of `span` s the mean may exceed the budget by that.
+        let span = topics
+            .values()
+            .map(|t| t["last_rx_s"].as_f64().unwrap_or(0.0) - t["first_rx_s"].as_f64().unwrap_or(0.0))
+            .fold(1.0, f64::max);
+        let status_kbps = topics.get("status").and_then(|t| t["kbps"].as_f64()).unwrap_or(0.0);
+        let allowed = budget * (span + 2.0) / span + status_kbps;
+        assert!(kbps <= allowed, "{id} over its {budget} kbit/s budget: {kbps:.1} > {allowed:.1}");
     }
+    // The tight budget dropped keyframes, and the vehicle said so.
+    let v1 = rows.iter().find(|v| v["id"] == "uav-1").unwrap();
+    let dropped = v1["dropped"]["keyframes"].as_u64().unwrap_or(0);
+    eprintln!("uav-1 at {TIGHT_KBPS} kbit/s: {dropped} keyframes dropped by its budget");
+    assert!(dropped > 0, "{v1}");
 }
