@@ -20,8 +20,9 @@ const TARGET_ERROR_M: f64 = 4.0;
 /// Absolute: a vehicle's chain of keyframes inherits the GPS error of the
 /// first one placed by pose (σ 1 m per axis here, 12.5 px at 0.08 m/px).
 const MOSAIC_ABS_PX: f64 = 25.0;
-/// Relative, each vehicle's mean offset removed: what image registration adds.
-const MOSAIC_REL_PX: f64 = 5.0;
+/// Relative, each vehicle's mean offset removed: what image registration
+/// adds (measured 3-5 px; uav-1's keyframes are thinned by its budget).
+const MOSAIC_REL_PX: f64 = 8.0;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -160,7 +161,9 @@ fn four_vehicles_and_a_ground_station() {
     let port = free_port();
     let live = free_port();
     // An independent Foxglove WebSocket client on the station's live view.
-    let python = std::env::var("HALO_PYTHON").unwrap_or_else(|_| "python3".into());
+    // `$HALO_PYTHON`, else the setup's venv (it has the client's protobuf).
+    let python = std::env::var_os("HALO_PYTHON")
+        .map_or_else(|| root().join(".venv/bin/python"), PathBuf::from);
     let client = Command::new(python)
         .arg(root().join("tests/peers/foxglove_live.py"))
         .args([
@@ -480,10 +483,12 @@ fn four_vehicles_and_a_ground_station() {
     assert_eq!(heard, received + queue_drops, "{}", stats["dropped"]);
     for id in VEHICLES {
         let topics = stats["vehicles"][id].as_object().unwrap();
-        let kbps: f64 = topics
-            .values()
-            .map(|t| t["kbps"].as_f64().unwrap_or(0.0))
-            .sum();
+        // Over the time the vehicle was heard at all (any topic).
+        let f = |k: &str| -> Vec<f64> { topics.values().filter_map(|t| t[k].as_f64()).collect() };
+        let span = f("last_rx_s").into_iter().fold(0.0, f64::max)
+            - f("first_rx_s").into_iter().fold(f64::INFINITY, f64::min);
+        let bytes: f64 = topics.values().filter_map(|t| t["bytes"].as_f64()).sum();
+        let kbps = bytes * 8.0 / 1000.0 / span.max(1.0);
         eprintln!(
             "{id}: {kbps:.1} kbit/s ({:?})",
             topics
@@ -496,14 +501,27 @@ fn four_vehicles_and_a_ground_station() {
         // back: over a run of `span` s the mean may exceed the budget by that.
         let span = topics
             .values()
-            .map(|t| t["last_rx_s"].as_f64().unwrap_or(0.0) - t["first_rx_s"].as_f64().unwrap_or(0.0))
+            .map(|t| {
+                t["last_rx_s"].as_f64().unwrap_or(0.0) - t["first_rx_s"].as_f64().unwrap_or(0.0)
+            })
             .fold(1.0, f64::max);
-        let status_kbps = topics.get("status").and_then(|t| t["kbps"].as_f64()).unwrap_or(0.0);
+        let status_kbps = topics
+            .get("status")
+            .and_then(|t| t["kbps"].as_f64())
+            .unwrap_or(0.0);
         let allowed = budget * (span + 2.0) / span + status_kbps;
-        assert!(kbps <= allowed, "{id} over its {budget} kbit/s budget: {kbps:.1} > {allowed:.1}");
+        assert!(
+            kbps <= allowed,
+            "{id} over its {budget} kbit/s budget: {kbps:.1} > {allowed:.1}"
+        );
     }
     // The tight budget dropped keyframes, and the vehicle said so.
-    let v1 = rows.iter().find(|v| v["id"] == "uav-1").unwrap();
+    let v1 = vehicles
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|v| v["id"] == "uav-1")
+        .unwrap();
     let dropped = v1["dropped"]["keyframes"].as_u64().unwrap_or(0);
     eprintln!("uav-1 at {TIGHT_KBPS} kbit/s: {dropped} keyframes dropped by its budget");
     assert!(dropped > 0, "{v1}");

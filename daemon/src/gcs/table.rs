@@ -116,11 +116,23 @@ impl VehicleRow {
             armed: status.map(|s| s.link.armed),
             cameras_ok: status.map(|s| s.cameras_ok.clone()).unwrap_or_default(),
             times_stale,
-            kbps: topics.values().map(|t| t.kbps).sum(),
+            kbps: vehicle_kbps(topics),
             dropped: status.map(|s| s.dropped.clone()),
             config: None,
         }
     }
+}
+
+/// A vehicle's payload rate over the time it has been heard on any topic
+/// (a sparse topic's own span would overstate it).
+pub fn vehicle_kbps(topics: &BTreeMap<String, TopicStats>) -> f64 {
+    let first = topics
+        .values()
+        .map(|t| t.first_rx_s)
+        .fold(f64::INFINITY, f64::min);
+    let last = topics.values().map(|t| t.last_rx_s).fold(0.0, f64::max);
+    let bytes: u64 = topics.values().map(|t| t.bytes).sum();
+    bytes as f64 * 8.0 / 1000.0 / (last - first).max(1.0)
 }
 
 /// The live table: one line per vehicle.

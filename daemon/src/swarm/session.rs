@@ -108,12 +108,14 @@ impl Budget {
         self.last = Some(now);
     }
 
-    /// Takes `bytes` if they fit now.
+    /// Takes `bytes` if they fit now. A message larger than the whole burst
+    /// (a keyframe on a thin link) goes when the bucket is full, and the
+    /// debt is paid before anything else: it would never fit otherwise.
     pub fn take(&mut self, bytes: usize, now: Instant) -> bool {
         self.refill(now);
         let b = bytes as f64;
-        if b <= self.tokens {
-            self.tokens -= b;
+        if b <= self.tokens || (b > self.cap && self.tokens >= self.cap) {
+            self.tokens = (self.tokens - b).max(-self.cap);
             true
         } else {
             false
@@ -146,6 +148,21 @@ mod tests {
         b.force(3_000, t0 + Duration::from_millis(600));
         assert!(!b.take(500, t0 + Duration::from_millis(700)));
         assert!(b.take(500, t0 + Duration::from_millis(1000)));
+        // Larger than the burst: sent once the bucket is full again, then
+        // nothing until the debt is paid.
+        let mut b = Budget::new(8.0); // 1 000 bytes/s, 2 000 burst
+        assert!(
+            b.take(3_000, t0),
+            "a full bucket lets a too-large message go"
+        );
+        assert!(
+            !b.take(3_000, t0 + Duration::from_millis(2_500)),
+            "debt first"
+        );
+        assert!(
+            b.take(3_000, t0 + Duration::from_millis(4_000)),
+            "full again"
+        );
     }
 
     #[test]
