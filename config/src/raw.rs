@@ -188,6 +188,5 @@ pub struct RawSwarm {
     pub keyframe_width: Option<i64>,
     pub keyframe_quality: Option<i64>,
     pub pose_hz: Option<f64>,
-    pub queue: Option<i64>,
     pub targets_from: Option<String>,
 }

@@ -332,6 +332,5 @@ pub struct Swarm {
     pub keyframe_width: u32,
     pub keyframe_quality: u8,
     pub pose_hz: f64,
-    pub queue: u32,
     pub targets_from: TargetsFrom,
 }

@@ -406,7 +406,6 @@ fn swarm(c: &mut Ctx, r: RawSwarm) -> Swarm {
         keyframe_width: c.uint("swarm.keyframe-width", r.keyframe_width),
         keyframe_quality: c.uint("swarm.keyframe-quality", r.keyframe_quality),
         pose_hz: c.float("swarm.pose-hz", r.pose_hz),
-        queue: c.uint("swarm.queue", r.queue),
         targets_from: c.choice(
             "swarm.targets-from",
             r.targets_from,

@@ -469,7 +469,8 @@ fn four_vehicles_and_a_ground_station() {
     // was registered or its drop counted.
     let stats = read(&out.join("stats.json"));
     let received = stats["keyframes_received"].as_u64().unwrap();
-    let queue_drops = stats["dropped"]["keyframe_queue"].as_u64().unwrap();
+    let queue_drops = stats["dropped"]["keyframe_queue"].as_u64().unwrap()
+        + stats["dropped"]["keyframes_at_stop"].as_u64().unwrap();
     eprintln!("keyframes: {received} received, {queue_drops} dropped at the station's queue, {} registered", regs.len());
     assert_eq!(received as usize, regs.len(), "{}", stats["dropped"]);
     let heard: u64 = VEHICLES

@@ -299,9 +299,15 @@ fn the_station_keeps_up_with_ten_vehicles() {
     }
     // Keyframes: every one received is registered or its drop counted.
     let received = stats["keyframes_received"].as_u64().unwrap_or(0);
-    let kq = stats["dropped"]["keyframe_queue"].as_u64().unwrap_or(0);
+    let kq = stats["dropped"]["keyframe_queue"].as_u64().unwrap_or(0)
+        + stats["dropped"]["keyframes_at_stop"].as_u64().unwrap_or(0);
     assert!(
         received + kq >= sent_of(&sent.keyframes) * 99 / 100,
+        "{stats}"
+    );
+    assert_eq!(
+        received as usize,
+        regs.as_array().map_or(0, Vec::len),
         "{stats}"
     );
     assert!(

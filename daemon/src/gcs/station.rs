@@ -70,6 +70,8 @@ struct Incoming {
 pub struct Drops {
     pub queue: AtomicU64,
     pub keyframe_queue: AtomicU64,
+    /// Keyframes still queued when the station stopped (not registered).
+    pub at_stop: AtomicU64,
     pub undecodable: AtomicU64,
 }
 
@@ -198,6 +200,13 @@ pub fn run(
     drop(sub);
     mosaic_stop.store(true, Ordering::Relaxed);
     let keyframes = mosaic.join().unwrap_or(0);
+    // Once more, with what the mosaic thread did last.
+    st.kf_received = kf_count.load(Ordering::Relaxed);
+    let cfgs = configs
+        .lock()
+        .unwrap_or_else(PoisonError::into_inner)
+        .clone();
+    st.write(&cfgs, started.elapsed().as_secs_f64())?;
     Ok(Summary {
         vehicles: st.vehicles.len(),
         targets: st.fusion.targets().len(),
@@ -417,6 +426,7 @@ impl State {
             "dropped": {
                 "queue": self.drops.queue.load(Ordering::Relaxed),
                 "keyframe_queue": self.drops.keyframe_queue.load(Ordering::Relaxed),
+                "keyframes_at_stop": self.drops.at_stop.load(Ordering::Relaxed),
                 "undecodable": self.drops.undecodable.load(Ordering::Relaxed),
             },
             "vehicles": per_vehicle,
@@ -522,6 +532,10 @@ fn mosaic_loop(
             last_write = Instant::now();
         }
         if stopping {
+            // Left in the queue: counted, not registered (a prompt exit).
+            while rx.try_recv().is_ok() {
+                drops.at_stop.fetch_add(1, Ordering::Relaxed);
+            }
             return mosaic.registrations().len();
         }
     }
