@@ -8,6 +8,8 @@
 //! it and a fallback place it.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+
 use serde_json::Value;
 use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
@@ -36,14 +38,6 @@ fn recordings() -> PathBuf {
         d.display()
     );
     d
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 fn read(p: &Path) -> Value {
@@ -158,8 +152,8 @@ fn four_vehicles_and_a_ground_station() {
     let truth = read(&recs.join("truth.json"));
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("gcs");
-    let port = free_port();
-    let live = free_port();
+    let port = common::free_tcp_port();
+    let live = common::free_tcp_port();
     // An independent Foxglove WebSocket client on the station's live view.
     // `$HALO_PYTHON`, else the setup's venv (it has the client's protobuf).
     let python = std::env::var_os("HALO_PYTHON")

@@ -8,6 +8,8 @@
 //! what it did with the keyframes. Prints the figures.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+
 use halo::swarm::messages::{self as msg, key};
 use halo::swarm::Join;
 use std::process::{Command, Stdio};
@@ -17,14 +19,6 @@ use std::time::{Duration, Instant};
 use zenoh::Wait;
 
 const AERIAL: &str = "/usr/share/doc/opencv-doc/examples/data/aero1.jpg";
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 fn unix_s() -> f64 {
     std::time::SystemTime::now()
@@ -201,7 +195,7 @@ fn the_station_keeps_up_with_ten_vehicles() {
         .unwrap_or(20)
         .min(300);
     let dir = tempfile::tempdir().unwrap();
-    let port = free_port();
+    let port = common::free_tcp_port();
     let gcs = Command::new(env!("CARGO_BIN_EXE_halo"))
         .args(["gcs", "--listen", &format!("tcp/127.0.0.1:{port}"), "--out"])
         .arg(dir.path())

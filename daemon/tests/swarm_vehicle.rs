@@ -7,6 +7,8 @@
 //! Also the status, the pose, a panorama keyframe and the config reply.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+
 mod hil_support;
 
 use hil_support::{airframe, fixture, free_udp_port, serial, Flavour, Halo, Peer};
@@ -24,20 +26,12 @@ const FAKE_YAW_RAD: f64 = 1.5;
 type Sample = (String, Vec<u8>, Option<Vec<u8>>);
 type Got = Arc<Mutex<Vec<Sample>>>;
 
-fn free_tcp_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[test]
 #[allow(clippy::too_many_lines)]
 fn a_vehicle_publishes_its_tracked_person_where_it_stands() {
     let _s = serial();
     let dir = tempfile::tempdir().unwrap();
-    let zport = free_tcp_port();
+    let zport = common::free_tcp_port();
     let session = halo::swarm::Join {
         mode: "peer".into(),
         connect: vec![],

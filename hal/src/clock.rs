@@ -32,6 +32,20 @@ impl Clock for MonotonicClock {
     }
 }
 
+/// Wall-clock Unix time in nanoseconds (0 before 1970): what messages that
+/// leave the process are stamped with (the live view, the swarm). Stages
+/// never take it: their time is a [`Clock`]'s.
+pub fn unix_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
+/// [`unix_ns`] in seconds.
+pub fn unix_s() -> f64 {
+    unix_ns() as f64 * 1e-9
+}
+
 /// Nanoseconds of `CLOCK_MONOTONIC` (since boot).
 pub fn monotonic_ns() -> u64 {
     let mut ts = libc::timespec {

@@ -7,6 +7,7 @@
 
 use foxglove::messages::{CompressedImage, GeoJson, LocationFix};
 use foxglove::{Channel, ChannelBuilder, Context};
+use halo_hal::clock::unix_ns;
 use halo_hal::recording::proto::stamp;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex, PoisonError};
@@ -27,12 +28,6 @@ impl std::fmt::Debug for GcsLive {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("GcsLive").finish_non_exhaustive()
     }
-}
-
-fn now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
 }
 
 impl GcsLive {
@@ -76,7 +71,7 @@ impl GcsLive {
     /// One vehicle's last pose.
     pub fn vehicle(&self, id: &str, lat_deg: f64, lon_deg: f64, alt_m: f64, yaw_deg: f64) {
         self.vehicles.log(&LocationFix {
-            timestamp: stamp(now_ns()),
+            timestamp: stamp(unix_ns()),
             frame_id: id.to_string(),
             latitude: lat_deg,
             longitude: lon_deg,
@@ -88,7 +83,7 @@ impl GcsLive {
 
     pub fn mosaic(&self, png: Vec<u8>) {
         self.mosaic.log(&CompressedImage {
-            timestamp: stamp(now_ns()),
+            timestamp: stamp(unix_ns()),
             frame_id: "mosaic".into(),
             data: png.into(),
             format: "png".into(),

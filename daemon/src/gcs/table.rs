@@ -6,11 +6,7 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
-pub fn unix_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64())
-}
+pub use halo_hal::clock::unix_s;
 
 /// Latency samples kept per topic (the newest; enough for p99).
 const SAMPLES: usize = 1024;

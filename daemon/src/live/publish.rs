@@ -124,11 +124,8 @@ impl Publisher {
             Status::Active => (log::Level::Info, "ACTIVE"),
             Status::Critical => (log::Level::Warning, "CRITICAL"),
         };
-        let now = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
         self.health.log(&Log {
-            timestamp: stamp(now),
+            timestamp: stamp(halo_hal::clock::unix_ns()),
             level: level as i32,
             message: format!("{name}: {}", h.reason),
             name: "halo".into(),

@@ -7,10 +7,11 @@ use super::session::{Budget, Join};
 use super::truth::TruthTable;
 use super::{Attached, KeyframeSlot, RawTarget, Shared, SwarmError, MAX_TARGETS};
 use crate::health::Status;
+use halo_hal::clock::unix_s;
 use halo_hal::link::VehicleSnapshot;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, PoisonError};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 use zenoh::bytes::Encoding;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
@@ -424,7 +425,7 @@ impl Worker {
         };
         self.seq += 1;
         if let Ok(j) = serde_json::to_vec(&meta) {
-            let jpeg = self.jpeg.clone();
+            let jpeg = std::mem::take(&mut self.jpeg);
             self.put(Kind::Keyframe, jpeg, Some(j), now);
         }
     }
@@ -436,12 +437,6 @@ enum Kind {
     Pose,
     Targets,
     Keyframe,
-}
-
-fn unix_s() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// Unix time of a clock stamp (now, less its age on the link's clock).

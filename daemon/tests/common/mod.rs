@@ -45,3 +45,9 @@ pub fn assert_ok(res: &Output) {
         String::from_utf8_lossy(&res.stderr)
     );
 }
+
+/// A loopback TCP port nobody listens on (the process under test binds it right after).
+pub fn free_tcp_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    l.local_addr().unwrap().port()
+}
