@@ -24,6 +24,7 @@ every setup calibrates on the same frames and builds the same model.
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 
@@ -33,6 +34,7 @@ from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "train"))
 from halo_train.rigs import horizon_strip, landscape_photo  # noqa: E402  (PIL only, no torch)
+from halo_train.progress import Progress  # noqa: E402  (a bar on a terminal only)
 from halo_train.sources import LANDSCAPES, OPENCV  # noqa: E402
 
 PAD = 114
@@ -88,7 +90,7 @@ def calibration_inputs(h: int, w: int) -> list[np.ndarray]:
     return out
 
 
-def quantize(src: Path, dst: Path, h: int, w: int, reduce_range: bool = True) -> int:
+def quantize(src: Path, dst: Path, h: int, w: int, reduce_range: bool = True, quiet: bool = False) -> int:
     from onnxruntime.quantization import (
         CalibrationDataReader,
         CalibrationMethod,
@@ -100,13 +102,22 @@ def quantize(src: Path, dst: Path, h: int, w: int, reduce_range: bool = True) ->
     inputs = calibration_inputs(h, w)
     name = onnx.load(str(src)).graph.input[0].name
 
+    bar = Progress("calibrating", len(inputs), quiet=quiet)
+
     class Reader(CalibrationDataReader):
         def __init__(self) -> None:
             self.it = iter(inputs)
+            self.ended = False
 
         def get_next(self):
             x = next(self.it, None)
-            return None if x is None else {name: x}
+            if x is None:
+                if not self.ended:
+                    self.ended = True
+                    bar.finish()
+                return None
+            bar.advance()
+            return {name: x}
 
     model = onnx.load(str(src))
     # The decode and the two output convs with their activations stay float:
@@ -136,8 +147,12 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=224)
     ap.add_argument("--width", type=int, default=576)
     ap.add_argument("--full-range", action="store_true", help="8-bit weights (VNNI / ARM dot-product CPUs)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar (none is drawn off a terminal anyway)")
     a = ap.parse_args()
-    n = quantize(a.src, a.dst, a.height, a.width, reduce_range=not a.full_range)
+    # onnxruntime.quantization warns on the root logger once per excluded or
+    # unsupported node (hundreds of lines); errors still show.
+    logging.basicConfig(level=logging.ERROR)
+    n = quantize(a.src, a.dst, a.height, a.width, reduce_range=not a.full_range, quiet=a.quiet)
     print(f"calibrated on {n} real frames at {a.width}x{a.height}: {a.dst}")
 
 

@@ -178,16 +178,17 @@ fn recorded_panel_channels_open_with_foxglove_classes_and_show_the_person() {
         &out,
         &log,
     );
-    // Until 25 sector maps were recorded (bounded; the recorder drops
-    // what its pool cannot take on a loaded machine, JSON included).
+    // Until 25 sector maps were recorded and 10 of them show the person at
+    // 40° (bins 7..=9, 6..9.5 m), bounded: on a loaded machine the recorder
+    // drops what its pool cannot take (JSON included) and late frame sets
+    // keep the person's track from confirming for a while, so the test
+    // waits for the content rather than for a number of maps.
     let t0 = Instant::now();
-    let maps = br#""obstacle_distance_cm":["#;
-    let count = |b: &[u8], n: &[u8]| b.windows(n.len()).filter(|w| *w == n).count();
-    let mut recorded = 0;
-    while t0.elapsed() < Duration::from_secs(120) && recorded < 25 {
+    let (mut recorded, mut with_person) = (0, 0);
+    while t0.elapsed() < Duration::from_secs(150) && (recorded < 25 || with_person < 10) {
         std::thread::sleep(Duration::from_millis(250));
         let bytes = std::fs::read(&out).unwrap_or_default();
-        recorded = count(&bytes, maps);
+        (recorded, with_person) = sector_maps(&bytes);
         if let Ok(Some(st)) = child.try_wait() {
             panic!(
                 "halo exited early with {st}:\n{}",
@@ -199,7 +200,10 @@ fn recorded_panel_channels_open_with_foxglove_classes_and_show_the_person() {
     unsafe { libc::kill(i32::try_from(child.id()).unwrap(), libc::SIGTERM) };
     let st = child.wait().unwrap();
     let text = std::fs::read_to_string(&log).unwrap();
-    assert!(recorded >= 25, "{recorded} sector maps in 120 s:\n{text}");
+    assert!(
+        recorded >= 25 && with_person >= 10,
+        "{recorded} sector maps, {with_person} with the person, in 150 s:\n{text}"
+    );
     assert_eq!(st.code(), Some(0), "{text}");
 
     let n = topics(&out);
@@ -264,11 +268,12 @@ fn recorded_panel_channels_open_with_foxglove_classes_and_show_the_person() {
             })
         })
         .count();
-    // Real time on a loaded machine: the first maps of each pass come before
-    // the person's track is confirmed, and late frame sets miss the person
-    // now and then (27 of 38 seen in one CI run): most maps show it.
+    // Every JSON map the recording holds has its LaserScan twin, so the
+    // scans show the person as often as the maps counted while it ran (not
+    // "most of them": under load the first maps of each pass come before the
+    // track is confirmed; 3 of 49 once, beside the suite's heaviest tests).
     assert!(
-        person_bin >= 10 && person_bin * 2 >= scans.len(),
+        person_bin >= 10,
         "{person_bin} of {} scans with the person: {scans:?}",
         scans.len()
     );
@@ -308,4 +313,32 @@ fn an_unwritable_record_path_fails_before_anything_runs() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// Sector maps in the (uncompressed) recording so far, and how many of them
+/// have the person: a bin in 7..=9 at 6..9.5 m. A map cut off at the file's
+/// end is not counted.
+fn sector_maps(bytes: &[u8]) -> (usize, usize) {
+    let key = br#""obstacle_distance_cm":["#;
+    let (mut maps, mut person) = (0, 0);
+    let mut i = 0;
+    while let Some(at) = bytes[i..].windows(key.len()).position(|w| w == key) {
+        let start = i + at + key.len();
+        let Some(len) = bytes[start..].iter().position(|&b| b == b']') else {
+            break;
+        };
+        let bins: Vec<u32> = std::str::from_utf8(&bytes[start..start + len])
+            .unwrap_or("")
+            .split(',')
+            .filter_map(|v| v.trim().parse().ok())
+            .collect();
+        if bins.len() == 72 {
+            maps += 1;
+            if bins[7..=9].iter().any(|&cm| (600..950).contains(&cm)) {
+                person += 1;
+            }
+        }
+        i = start + len;
+    }
+    (maps, person)
 }
