@@ -342,3 +342,114 @@ fn sector_maps(bytes: &[u8]) -> (usize, usize) {
     }
     (maps, person)
 }
+
+/// The swarm fixture's vehicle (a front ring camera and a downward survey
+/// camera) without its `[swarm]` section, so no Zenoh session is opened.
+fn survey_airframe(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(repo("tests/fixtures/swarm/vehicle.toml")).unwrap();
+    let text = text[..text.find("\n[swarm]").unwrap()]
+        .replace("fragment = true\n", "")
+        .replace("../../../config", &repo("config").display().to_string())
+        .replace("[vehicle]\n", "[vehicle]\nname = \"uav-rec\"\n");
+    let p = dir.join("survey.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn survey_cameras_are_recorded_and_replay_from_the_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let airframe = survey_airframe(dir.path());
+    let out = dir.path().join("out.mcap");
+    let log = dir.path().join("stderr.log");
+    let rec = repo("tests/fixtures/recordings/swarm/uav-1.mcap");
+    assert!(rec.exists(), "{} missing: run scripts/setup", rec.display());
+    let mut child = run_recording(dir.path(), &airframe, &rec, &[], &out, &log);
+    // Until 15 survey frames (camera 1, "cam1" in each image) were written.
+    let t0 = Instant::now();
+    let needle = b"cam1";
+    let mut survey = 0;
+    while t0.elapsed() < Duration::from_secs(60) && survey < 15 {
+        std::thread::sleep(Duration::from_millis(250));
+        let bytes = std::fs::read(&out).unwrap_or_default();
+        survey = bytes.windows(needle.len()).filter(|w| w == needle).count();
+        if let Ok(Some(st)) = child.try_wait() {
+            panic!(
+                "halo exited early with {st}:\n{}",
+                std::fs::read_to_string(&log).unwrap()
+            );
+        }
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(i32::try_from(child.id()).unwrap(), libc::SIGTERM) };
+    let st = child.wait().unwrap();
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert_eq!(st.code(), Some(0), "{text}");
+    let n = topics(&out);
+    let (ring, down) = (n["/camera/0/image"], n.get("/camera/1/image").copied());
+    assert!(down.is_some_and(|d| d >= 15), "{n:?}\n{text}");
+    assert!(ring >= 10, "{n:?}");
+
+    // The metadata lists the survey camera with its role and geometry, and
+    // Foxglove's own classes decode its images.
+    let py = Command::new(python())
+        .arg(repo("tests/recording-tools/mcap_check.py"))
+        .arg("read")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(
+        v["schemas"]["/camera/1/image"][0], "foxglove.CompressedImage",
+        "{}",
+        v["schemas"]
+    );
+    let mut r = RecordingReader::open(&out, ReadMode::Strict).unwrap();
+    while r.next_message().unwrap().is_some() {}
+    let cams = r
+        .metadata()
+        .iter()
+        .find(|(name, _)| name == "airframe")
+        .and_then(|(_, m)| m.get("cameras").cloned())
+        .unwrap();
+    let cams: serde_json::Value = serde_json::from_str(&cams).unwrap();
+    assert_eq!(cams[1]["name"], "down", "{cams}");
+    assert_eq!(cams[1]["role"], "survey", "{cams}");
+    assert_eq!(cams[1]["extrinsics"]["pitch_deg"], -90.0, "{cams}");
+
+    // Replayed, the recording feeds the survey camera again (a recording
+    // without its frames is replayed without it, with a warning).
+    let log2 = dir.path().join("replay.log");
+    let mut child = halo()
+        .args(["run", "--airframe"])
+        .arg(&airframe)
+        .arg("--replay")
+        .arg(&out)
+        .arg("--link")
+        .arg(format!(
+            "file:{}",
+            dir.path().join("link2.mavlink").display()
+        ))
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log2).unwrap())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let mut text = String::new();
+    while t0.elapsed() < Duration::from_secs(60) && !text.contains("health changed") {
+        std::thread::sleep(Duration::from_millis(250));
+        text = std::fs::read_to_string(&log2).unwrap_or_default();
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(i32::try_from(child.id()).unwrap(), libc::SIGTERM) };
+    assert_eq!(child.wait().unwrap().code(), Some(0), "{text}");
+    let text = std::fs::read_to_string(&log2).unwrap();
+    assert!(text.contains("health changed"), "{text}");
+    assert!(!text.contains("no frames of this survey camera"), "{text}");
+}

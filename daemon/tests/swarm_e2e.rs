@@ -228,7 +228,18 @@ fn four_vehicles_and_a_ground_station() {
         assert!(c.wait().unwrap().success(), "a vehicle failed: see its log");
     }
     assert!(four.wait().unwrap().success());
+    // The last messages land, and every keyframe that reached the station
+    // is registered before it stops (bounded): on two cores shared with four
+    // vehicles the mosaic falls behind while they fly, and which keyframes
+    // a prompt stop would leave unregistered is a matter of timing.
     std::thread::sleep(Duration::from_secs(2));
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(90)
+        && read(&out.join("stats.json"))["keyframes_waiting"].as_u64() != Some(0)
+    {
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
     term(&gcs);
     let done = gcs.wait_with_output().unwrap();
     let gcs_log = std::fs::read_to_string(dir.path().join("gcs.log")).unwrap_or_default();

@@ -50,6 +50,11 @@ pub struct GcsArgs {
     /// Mosaic ground resolution, metres per pixel [default: from the first keyframe].
     #[arg(long)]
     pub gsd_m: Option<f64>,
+    /// Keyframes that may wait for the mosaic (registering is the station's
+    /// heaviest work); one arriving when they are all waiting is dropped and
+    /// counted in stats.json.
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    pub keyframe_queue: u16,
     /// Serve targets, vehicles and the mosaic over the Foxglove WebSocket
     /// protocol on IP:PORT, or PORT on loopback (Foxglove's Map panel).
     #[arg(long)]
@@ -113,6 +118,7 @@ pub fn main(a: GcsArgs) -> u8 {
         },
         mosaic,
         tty: std::io::stderr().is_terminal(),
+        keyframe_queue: usize::from(a.keyframe_queue),
         live: live.clone(),
     };
     let stop = Arc::new(AtomicBool::new(false));

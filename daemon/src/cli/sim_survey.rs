@@ -10,7 +10,7 @@ use crate::sim::survey_truth::{document, VehicleTruth, World};
 use crate::sim::{parse_scenario, Aerial, Patch, Photo, RigOptions, SwarmVehicle, Target};
 use crate::stitch::render::SourceProjection;
 use clap::Args;
-use halo_hal::recording::{CameraInfo, JsonTopic, RecordingInfo, RecordingWriter, WriterOptions};
+use halo_hal::recording::{JsonTopic, RecordingInfo, RecordingWriter, WriterOptions};
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
@@ -204,49 +204,14 @@ fn panorama(a: &SimSurveyArgs, airframes: &[halo_config::Airframe]) -> Result<Ph
     Ok(Photo::from_rgba(w, h, &rgba, projection, a.sky))
 }
 
-/// Every file camera of the airframe (ring then survey) at `fps`, so camera
-/// i of the recording is camera i of the file; the `cameras` metadata lists
-/// them all too, with their role (the ground station needs the survey
-/// camera's geometry, which `from_airframe` leaves out).
+/// Every file camera of the airframe (ring then survey, with their roles:
+/// the ground station needs the survey camera's geometry) at `fps`.
 fn recording_info(af: &halo_config::Airframe, fps: f64) -> RecordingInfo {
     let mut info = RecordingInfo::from_airframe(af);
-    info.cameras = af
-        .file_cameras()
-        .map(|c| CameraInfo {
-            name: c.name.clone(),
-            width: c.width,
-            height: c.height,
-            fps,
-        })
-        .collect();
-    let ring = af.cameras.iter().map(|c| camera_json(c, "ring", fps));
-    let survey = af
-        .survey_cameras
-        .iter()
-        .map(|c| camera_json(c, "survey", fps));
-    let cams: Vec<serde_json::Value> = ring.chain(survey).collect();
-    info.airframe
-        .insert("cameras".into(), serde_json::Value::Array(cams).to_string());
+    for c in &mut info.cameras {
+        c.fps = fps;
+    }
     info
-}
-
-/// A camera's geometry as `RecordingInfo::from_airframe` writes it, plus its role.
-fn camera_json(c: &halo_config::Camera, role: &str, fps: f64) -> serde_json::Value {
-    use halo_config::Lens;
-    let i = &c.intrinsics;
-    let (model, dist) = match i.lens {
-        Lens::Pinhole { k1, k2, p1, p2, k3 } => ("pinhole", vec![k1, k2, p1, p2, k3]),
-        Lens::Fisheye { k1, k2, k3, k4 } => ("fisheye", vec![k1, k2, k3, k4]),
-    };
-    let e = &c.extrinsics;
-    serde_json::json!({
-        "name": c.name, "role": role, "width": c.width, "height": c.height, "fps": fps,
-        "pixel_format": c.pixel_format.name(),
-        "intrinsics": {"model": model, "fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy,
-            "distortion": dist},
-        "extrinsics": {"yaw_deg": e.yaw_deg, "pitch_deg": e.pitch_deg, "roll_deg": e.roll_deg,
-            "position_m": e.position_m},
-    })
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -51,6 +51,9 @@ pub struct StationParams {
     pub tty: bool,
     /// `--live`: the Foxglove view of targets, vehicles and the mosaic.
     pub live: Option<Arc<super::live::GcsLive>>,
+    /// `--keyframe-queue`: keyframes waiting for the mosaic thread; one that
+    /// arrives when it is full is dropped and counted.
+    pub keyframe_queue: usize,
 }
 
 /// A message off the air, as the callback queued it.
@@ -70,6 +73,8 @@ struct Incoming {
 pub struct Drops {
     pub queue: AtomicU64,
     pub keyframe_queue: AtomicU64,
+    /// Keyframes queued for the mosaic (not counting those dropped).
+    pub keyframes_queued: AtomicU64,
     /// Keyframes still queued when the station stopped (not registered).
     pub at_stop: AtomicU64,
     pub undecodable: AtomicU64,
@@ -84,9 +89,16 @@ pub struct Summary {
     pub messages: u64,
 }
 
-fn enqueue(tx: &SyncSender<Incoming>, m: Incoming, dropped: &AtomicU64) {
-    if let Err(TrySendError::Full(_)) = tx.try_send(m) {
-        dropped.fetch_add(1, Ordering::Relaxed);
+/// Queues `m`, or counts it dropped; true when queued.
+fn enqueue(tx: &SyncSender<Incoming>, m: Incoming, dropped: &AtomicU64) -> bool {
+    match tx.try_send(m) {
+        Ok(()) => true,
+        Err(TrySendError::Full(_)) => {
+            dropped.fetch_add(1, Ordering::Relaxed);
+            false
+        }
+        // The receiving thread is gone: the station is stopping.
+        Err(TrySendError::Disconnected(_)) => false,
     }
 }
 
@@ -103,7 +115,7 @@ pub fn run(
     let session = p.join.open()?;
     let drops = Arc::new(Drops::default());
     let (tx, rx) = sync_channel::<Incoming>(4096);
-    let (ktx, krx) = sync_channel::<Incoming>(16);
+    let (ktx, krx) = sync_channel::<Incoming>(p.keyframe_queue.max(1));
     let d = Arc::clone(&drops);
     let sub = session
         .declare_subscriber(msg::ALL_VEHICLES)
@@ -134,7 +146,9 @@ pub fn run(
                     rx_unix: m.rx_unix,
                 };
                 enqueue(&tx, note, &d.queue);
-                enqueue(&ktx, m, &d.keyframe_queue);
+                if enqueue(&ktx, m, &d.keyframe_queue) {
+                    d.keyframes_queued.fetch_add(1, Ordering::Relaxed);
+                }
             } else {
                 enqueue(&tx, m, &d.queue);
             }
@@ -422,6 +436,13 @@ impl State {
             "elapsed_s": elapsed_s,
             "messages": self.messages,
             "keyframes_received": self.kf_received,
+            // Waiting for the mosaic thread now (a caller that wants every
+            // keyframe registered waits for 0 before stopping the station).
+            "keyframes_waiting": self
+                .drops
+                .keyframes_queued
+                .load(Ordering::Relaxed)
+                .saturating_sub(self.kf_received),
             "cpu_percent": cpu,
             "dropped": {
                 "queue": self.drops.queue.load(Ordering::Relaxed),

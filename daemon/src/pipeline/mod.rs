@@ -191,8 +191,9 @@ fn sources(
             (Some(p), _) | (None, CameraSource::Replay(p))
                 if i >= cfg.cameras.len() && !has_camera(p, i, opts) =>
             {
-                // A recording made without the survey camera (`halo run
-                // --record` keeps the ring only): replay it without one.
+                // A recording made without the survey camera (by another
+                // airframe, or before `--record` kept survey cameras):
+                // replay it without one.
                 tracing::warn!(camera = %c.name, recording = %p.display(), "the recording has no frames of this survey camera: no keyframes from it");
                 continue;
             }
@@ -477,30 +478,33 @@ impl Pipeline for Daemon {
                             .clone()
                             .zip(start.as_ref().map(|(_, s)| Arc::clone(s))),
                     });
-                    if !cfg.survey_cameras.is_empty() {
-                        let (cfg, frames, sw, st) = (
-                            Arc::clone(&cfg),
-                            frames.clone(),
-                            Arc::clone(sw),
-                            Arc::clone(&state),
-                        );
-                        specs.push(
-                            StageSpec::new(
-                                "survey",
-                                Role::Background,
-                                Box::new(move || {
-                                    survey::SurveyStage::open(
-                                        &cfg,
-                                        &frames,
-                                        Arc::clone(&sw),
-                                        Arc::clone(&st),
-                                    )
-                                    .map(boxed)
-                                }),
-                            )
-                            .idle_poll(Duration::from_millis(20)),
-                        );
-                    }
+                }
+                // Survey cameras feed keyframes (swarm) and the recording.
+                if !cfg.survey_cameras.is_empty() && (swarm.is_some() || record.is_some()) {
+                    let (cfg, frames, sw, rec, st) = (
+                        Arc::clone(&cfg),
+                        frames.clone(),
+                        swarm.clone(),
+                        record.clone(),
+                        Arc::clone(&state),
+                    );
+                    specs.push(
+                        StageSpec::new(
+                            "survey",
+                            Role::Background,
+                            Box::new(move || {
+                                survey::SurveyStage::open(
+                                    &cfg,
+                                    &frames,
+                                    sw.clone(),
+                                    rec.clone(),
+                                    Arc::clone(&st),
+                                )
+                                .map(boxed)
+                            }),
+                        )
+                        .idle_poll(Duration::from_millis(20)),
+                    );
                 }
                 specs.push(StageSpec::new(
                     "perceive",

@@ -1,8 +1,10 @@
-//! Survey stage: the `role = "survey"` cameras' newest frames, offered to
-//! the swarm as keyframes when one is due. Survey cameras are captured like
-//! the ring (their own iceoryx2 services, camera index = file index) but
-//! never join a frame set: a downward camera has nothing to stitch.
+//! Survey stage: the `role = "survey"` cameras' frames, each handed to the
+//! recorder (`--record`) and the newest offered to the swarm as a keyframe
+//! when one is due. Survey cameras are captured like the ring (their own
+//! iceoryx2 services, camera index = file index) but never join a frame
+//! set: a downward camera has nothing to stitch.
 
+use super::RecordTap;
 use crate::supervisor::{Stage, StageContext, StageError, StageErrorKind, Step};
 use crate::swarm::SwarmTap;
 use halo_hal::camera::convert::to_packed;
@@ -13,7 +15,8 @@ use std::sync::Arc;
 pub struct SurveyStage {
     /// (survey index, subscriber) of every survey camera.
     subs: Vec<(usize, FrameSubscriber)>,
-    swarm: Arc<SwarmTap>,
+    swarm: Option<Arc<SwarmTap>>,
+    record: Option<Arc<RecordTap>>,
     link: Arc<LinkState>,
     rgb: Vec<u8>,
     bad: u64,
@@ -34,7 +37,8 @@ impl SurveyStage {
     pub fn open(
         cfg: &halo_config::Airframe,
         frames: &FramesConfig,
-        swarm: Arc<SwarmTap>,
+        swarm: Option<Arc<SwarmTap>>,
+        record: Option<Arc<RecordTap>>,
         link: Arc<LinkState>,
     ) -> Result<Self, StageError> {
         let bus = FrameBus::new(frames).map_err(ipc)?;
@@ -47,6 +51,7 @@ impl SurveyStage {
         Ok(Self {
             subs,
             swarm,
+            record,
             link,
             rgb: Vec::new(),
             bad: 0,
@@ -59,15 +64,33 @@ impl Stage for SurveyStage {
     fn step(&mut self, ctx: &StageContext) -> Result<Step, StageError> {
         ctx.set_ready();
         let mut busy = false;
-        for (j, sub) in &mut self.subs {
-            let Some(f) = sub.receive_newest().map_err(ipc)? else {
+        for j in 0..self.subs.len() {
+            let sub = &mut self.subs[j].1;
+            // Recording takes every frame (a skipped one reads as a drop on
+            // replay); the swarm only the newest.
+            let f = if let Some(rec) = &self.record {
+                let mut newest = None;
+                while let Some(f) = sub.receive().map_err(ipc)? {
+                    let h = f.header();
+                    rec.frame(h.sequence, h, f.pixels());
+                    newest = Some(f);
+                }
+                newest
+            } else {
+                sub.receive_newest().map_err(ipc)?
+            };
+            let Some(f) = f else {
                 continue;
             };
-            let h = *f.header();
-            if !self.swarm.keyframe_due(h.timestamp_ns) {
-                continue;
-            }
             busy = true;
+            let h = *f.header();
+            let Some(swarm) = self
+                .swarm
+                .as_ref()
+                .filter(|s| s.keyframe_due(h.timestamp_ns))
+            else {
+                continue;
+            };
             let Some(format) = h.format() else {
                 self.bad += 1;
                 continue;
@@ -84,8 +107,8 @@ impl Stage for SurveyStage {
                 // keyframe is RGB only, so they are counted and skipped.
                 Ok(false) => {
                     let vehicle = self.link.vehicle();
-                    self.swarm.offer_keyframe(
-                        Some(*j),
+                    swarm.offer_keyframe(
+                        Some(self.subs[j].0),
                         h.timestamp_ns,
                         h.width,
                         h.height,
@@ -97,7 +120,7 @@ impl Stage for SurveyStage {
                     self.bad += 1;
                     if self.bad.is_power_of_two() {
                         tracing::warn!(
-                            camera = *j,
+                            camera = self.subs[j].0,
                             bad = self.bad,
                             "survey frame not usable as a keyframe"
                         );

@@ -145,9 +145,9 @@ impl RecordingInfo {
     /// text (when readable) plus each camera's geometry as JSON, since the
     /// typed config has no serialiser of its own.
     pub fn from_airframe(a: &halo_config::Airframe) -> Self {
+        // Ring then survey cameras: camera i of the file is camera i here.
         let cameras = a
-            .cameras
-            .iter()
+            .file_cameras()
             .map(|c| CameraInfo {
                 name: c.name.clone(),
                 width: c.width,
@@ -161,7 +161,9 @@ impl RecordingInfo {
         if let Ok(text) = std::fs::read_to_string(&a.file) {
             airframe.insert("airframe.toml".into(), text);
         }
-        let cams: Vec<serde_json::Value> = a.cameras.iter().map(camera_json).collect();
+        let ring = a.cameras.iter().map(|c| camera_json(c, "ring"));
+        let survey = a.survey_cameras.iter().map(|c| camera_json(c, "survey"));
+        let cams: Vec<serde_json::Value> = ring.chain(survey).collect();
         airframe.insert("cameras".into(), serde_json::Value::Array(cams).to_string());
         let p = &a.panorama;
         airframe.insert(
@@ -174,7 +176,8 @@ impl RecordingInfo {
     }
 }
 
-fn camera_json(c: &halo_config::Camera) -> serde_json::Value {
+/// A camera's geometry and role, as the `cameras` metadata lists it.
+fn camera_json(c: &halo_config::Camera, role: &str) -> serde_json::Value {
     use halo_config::Lens;
     let i = &c.intrinsics;
     let (model, dist) = match i.lens {
@@ -183,7 +186,7 @@ fn camera_json(c: &halo_config::Camera) -> serde_json::Value {
     };
     let e = &c.extrinsics;
     serde_json::json!({
-        "name": c.name, "width": c.width, "height": c.height, "fps": c.fps,
+        "name": c.name, "role": role, "width": c.width, "height": c.height, "fps": c.fps,
         "pixel_format": c.pixel_format.name(),
         "intrinsics": {"model": model, "fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy,
             "distortion": dist},

@@ -122,8 +122,7 @@ impl Recorder {
     ) -> Result<Self, WriteError> {
         let r = &airframe.recording;
         let max_frame = airframe
-            .cameras
-            .iter()
+            .file_cameras()
             .map(|c| c.width as usize * c.height as usize * 3)
             .max()
             .unwrap_or(0);
