@@ -10,7 +10,7 @@ use common::{halo, repo, slow_airframe};
 use halo_hal::recording::{FrameSetReader, ReadMode, RecordingReader};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 fn python() -> PathBuf {
@@ -25,29 +25,73 @@ fn python() -> PathBuf {
     p
 }
 
-/// `halo run --replay REC --record OUT` on a `file:` link in `dir`, stderr to `log`.
+/// `halo run --replay REC [--record OUT]` on a `file:` link in `dir`, stderr to `log`.
 fn run_recording(
     dir: &Path,
     airframe: &Path,
     rec: &Path,
     extra: &[&str],
-    out: &Path,
+    out: Option<&Path>,
     log: &Path,
-) -> std::process::Child {
-    halo()
-        .args(["run", "--airframe"])
+) -> Child {
+    let mut cmd = halo();
+    cmd.args(["run", "--airframe"])
         .arg(airframe)
         .arg("--replay")
         .arg(rec)
         .args(extra)
         .arg("--link")
-        .arg(format!("file:{}", dir.join("link.mavlink").display()))
-        .arg("--record")
-        .arg(out)
-        .stdout(Stdio::null())
+        .arg(format!("file:{}", dir.join("link.mavlink").display()));
+    if let Some(out) = out {
+        cmd.arg("--record").arg(out);
+    }
+    cmd.stdout(Stdio::null())
         .stderr(std::fs::File::create(log).unwrap())
         .spawn()
         .unwrap()
+}
+
+/// Reads `watched` every 250 ms until `done` says so or `limit` passes (halo
+/// exiting on its own first fails the test), then stops halo with SIGTERM.
+/// Returns its exit status and its stderr.
+fn stop_when(
+    mut child: Child,
+    log: &Path,
+    watched: &Path,
+    limit: Duration,
+    mut done: impl FnMut(&[u8]) -> bool,
+) -> (ExitStatus, String) {
+    let t0 = Instant::now();
+    while t0.elapsed() < limit && !done(&std::fs::read(watched).unwrap_or_default()) {
+        std::thread::sleep(Duration::from_millis(250));
+        if let Ok(Some(st)) = child.try_wait() {
+            panic!(
+                "halo exited early with {st}:\n{}",
+                std::fs::read_to_string(log).unwrap()
+            );
+        }
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(i32::try_from(child.id()).unwrap(), libc::SIGTERM) };
+    let st = child.wait().unwrap();
+    (st, std::fs::read_to_string(log).unwrap())
+}
+
+/// `mcap_check.py read`: the recording as the Python `mcap` package and
+/// Foxglove's own classes decode it.
+fn mcap_read(path: &Path) -> serde_json::Value {
+    let py = Command::new(python())
+        .arg(repo("tests/recording-tools/mcap_check.py"))
+        .arg("read")
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    serde_json::from_slice(&py.stdout).unwrap()
 }
 
 /// Messages per topic, read with halo's strict reader (a damaged file fails here).
@@ -77,34 +121,22 @@ fn sigterm_mid_run_leaves_a_valid_recording() {
         .unwrap();
     let out = dir.path().join("out.mcap");
     let log = dir.path().join("stderr.log");
-    let mut child = run_recording(
+    let child = run_recording(
         dir.path(),
         &slow_airframe(dir.path()),
         &rec,
         &[],
-        &out,
+        Some(&out),
         &log,
     );
-    // Wait (bounded) until perception has recorded something: its health message.
-    let t0 = Instant::now();
+    // Wait (bounded) until perception has recorded something: its health
+    // message (the schema has `"status":{`, a message `"status":"`).
     let mut seen = false;
-    while t0.elapsed() < Duration::from_secs(90) && !seen {
-        std::thread::sleep(Duration::from_millis(250));
-        let bytes = std::fs::read(&out).unwrap_or_default();
-        // A health message (the schema has `"status":{`, a message `"status":"`).
-        let needle = br#""status":""#;
-        seen = bytes.windows(needle.len()).any(|w| w == needle);
-        if let Ok(Some(st)) = child.try_wait() {
-            panic!(
-                "halo exited early with {st}:\n{}",
-                std::fs::read_to_string(&log).unwrap()
-            );
-        }
-    }
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(i32::try_from(child.id()).unwrap(), libc::SIGTERM) };
-    let st = child.wait().unwrap();
-    let text = std::fs::read_to_string(&log).unwrap();
+    let needle = br#""status":""#;
+    let (st, text) = stop_when(child, &log, &out, Duration::from_secs(90), |b| {
+        seen = b.windows(needle.len()).any(|w| w == needle);
+        seen
+    });
     assert!(seen, "nothing recorded in 90 s:\n{text}");
     assert_eq!(st.code(), Some(0), "{text}");
     assert!(text.contains("recording closed"), "{text}");
@@ -132,18 +164,7 @@ fn sigterm_mid_run_leaves_a_valid_recording() {
     }
     assert!(full >= 1, "no complete frame set: {n:?}");
 
-    let py = Command::new(python())
-        .arg(repo("tests/recording-tools/mcap_check.py"))
-        .arg("read")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        py.status.success(),
-        "{}",
-        String::from_utf8_lossy(&py.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    let v = mcap_read(&out);
     for (topic, count) in &n {
         assert_eq!(v["topics"][topic].as_u64(), Some(*count), "{topic}: {v}");
     }
@@ -170,12 +191,12 @@ fn recorded_panel_channels_open_with_foxglove_classes_and_show_the_person() {
     let log = dir.path().join("stderr.log");
     // The light student, with a stale-after long enough for a loaded machine.
     // Looped: a loaded machine detects a few frame sets of each 3 s pass.
-    let mut child = run_recording(
+    let child = run_recording(
         dir.path(),
         &common::slow_airframe_of(dir.path(), "sim-5cam-student"),
         &repo("tests/fixtures/recordings/sim-5cam.mcap"),
         &["--replay-loop"],
-        &out,
+        Some(&out),
         &log,
     );
     // Until 25 sector maps were recorded and 10 of them show the person at
@@ -183,23 +204,11 @@ fn recorded_panel_channels_open_with_foxglove_classes_and_show_the_person() {
     // drops what its pool cannot take (JSON included) and late frame sets
     // keep the person's track from confirming for a while, so the test
     // waits for the content rather than for a number of maps.
-    let t0 = Instant::now();
     let (mut recorded, mut with_person) = (0, 0);
-    while t0.elapsed() < Duration::from_secs(150) && (recorded < 25 || with_person < 10) {
-        std::thread::sleep(Duration::from_millis(250));
-        let bytes = std::fs::read(&out).unwrap_or_default();
-        (recorded, with_person) = sector_maps(&bytes);
-        if let Ok(Some(st)) = child.try_wait() {
-            panic!(
-                "halo exited early with {st}:\n{}",
-                std::fs::read_to_string(&log).unwrap()
-            );
-        }
-    }
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(i32::try_from(child.id()).unwrap(), libc::SIGTERM) };
-    let st = child.wait().unwrap();
-    let text = std::fs::read_to_string(&log).unwrap();
+    let (st, text) = stop_when(child, &log, &out, Duration::from_secs(150), |b| {
+        (recorded, with_person) = sector_maps(b);
+        recorded >= 25 && with_person >= 10
+    });
     assert!(
         recorded >= 25 && with_person >= 10,
         "{recorded} sector maps, {with_person} with the person, in 150 s:\n{text}"
@@ -207,18 +216,7 @@ fn recorded_panel_channels_open_with_foxglove_classes_and_show_the_person() {
     assert_eq!(st.code(), Some(0), "{text}");
 
     let n = topics(&out);
-    let py = Command::new(python())
-        .arg(repo("tests/recording-tools/mcap_check.py"))
-        .arg("read")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        py.status.success(),
-        "{}",
-        String::from_utf8_lossy(&py.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    let v = mcap_read(&out);
     let panels = &v["panels"];
     for (topic, schema, json) in [
         ("/obstacle_scan", "foxglove.LaserScan", "/obstacle_sectors"),
@@ -364,26 +362,12 @@ fn survey_cameras_are_recorded_and_replay_from_the_recording() {
     let log = dir.path().join("stderr.log");
     let rec = repo("tests/fixtures/recordings/swarm/uav-1.mcap");
     assert!(rec.exists(), "{} missing: run scripts/setup", rec.display());
-    let mut child = run_recording(dir.path(), &airframe, &rec, &[], &out, &log);
+    let child = run_recording(dir.path(), &airframe, &rec, &[], Some(&out), &log);
     // Until 15 survey frames (camera 1, "cam1" in each image) were written.
-    let t0 = Instant::now();
     let needle = b"cam1";
-    let mut survey = 0;
-    while t0.elapsed() < Duration::from_secs(60) && survey < 15 {
-        std::thread::sleep(Duration::from_millis(250));
-        let bytes = std::fs::read(&out).unwrap_or_default();
-        survey = bytes.windows(needle.len()).filter(|w| w == needle).count();
-        if let Ok(Some(st)) = child.try_wait() {
-            panic!(
-                "halo exited early with {st}:\n{}",
-                std::fs::read_to_string(&log).unwrap()
-            );
-        }
-    }
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(i32::try_from(child.id()).unwrap(), libc::SIGTERM) };
-    let st = child.wait().unwrap();
-    let text = std::fs::read_to_string(&log).unwrap();
+    let (st, text) = stop_when(child, &log, &out, Duration::from_secs(60), |b| {
+        b.windows(needle.len()).filter(|w| w == needle).count() >= 15
+    });
     assert_eq!(st.code(), Some(0), "{text}");
     let n = topics(&out);
     let (ring, down) = (n["/camera/0/image"], n.get("/camera/1/image").copied());
@@ -392,18 +376,7 @@ fn survey_cameras_are_recorded_and_replay_from_the_recording() {
 
     // The metadata lists the survey camera with its role and geometry, and
     // Foxglove's own classes decode its images.
-    let py = Command::new(python())
-        .arg(repo("tests/recording-tools/mcap_check.py"))
-        .arg("read")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        py.status.success(),
-        "{}",
-        String::from_utf8_lossy(&py.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    let v = mcap_read(&out);
     assert_eq!(
         v["schemas"]["/camera/1/image"][0], "foxglove.CompressedImage",
         "{}",
@@ -425,31 +398,11 @@ fn survey_cameras_are_recorded_and_replay_from_the_recording() {
     // Replayed, the recording feeds the survey camera again (a recording
     // without its frames is replayed without it, with a warning).
     let log2 = dir.path().join("replay.log");
-    let mut child = halo()
-        .args(["run", "--airframe"])
-        .arg(&airframe)
-        .arg("--replay")
-        .arg(&out)
-        .arg("--link")
-        .arg(format!(
-            "file:{}",
-            dir.path().join("link2.mavlink").display()
-        ))
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&log2).unwrap())
-        .spawn()
-        .unwrap();
-    let t0 = Instant::now();
-    let mut text = String::new();
-    while t0.elapsed() < Duration::from_secs(60) && !text.contains("health changed") {
-        std::thread::sleep(Duration::from_millis(250));
-        text = std::fs::read_to_string(&log2).unwrap_or_default();
-    }
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(i32::try_from(child.id()).unwrap(), libc::SIGTERM) };
-    assert_eq!(child.wait().unwrap().code(), Some(0), "{text}");
-    let text = std::fs::read_to_string(&log2).unwrap();
+    let child = run_recording(dir.path(), &airframe, &out, &[], None, &log2);
+    let (st, text) = stop_when(child, &log2, &log2, Duration::from_secs(60), |b| {
+        b.windows(14).any(|w| w == b"health changed")
+    });
+    assert_eq!(st.code(), Some(0), "{text}");
     assert!(text.contains("health changed"), "{text}");
     assert!(!text.contains("no frames of this survey camera"), "{text}");
 }

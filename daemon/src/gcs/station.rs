@@ -507,22 +507,16 @@ fn mosaic_loop(
                     let mut j = serde_json::to_value(&r).unwrap_or_default();
                     if let Some(o) = j.as_object_mut() {
                         o.insert("recording_t_s".into(), recording_t_s.into());
-                        let q = &kf.pose;
                         o.insert(
                             "pose".into(),
-                            serde_json::json!({
-                                "lat_deg": q.lat_deg, "lon_deg": q.lon_deg, "alt_m": q.alt_m,
-                                "roll_deg": q.roll_deg, "pitch_deg": q.pitch_deg, "yaw_deg": q.yaw_deg,
-                            }),
+                            serde_json::to_value(kf.pose).unwrap_or_default(),
                         );
-                        o.insert(
-                            "camera".into(),
-                            serde_json::json!({
-                                "width": kf.width, "height": kf.height,
-                                "fx": kf.camera.fx, "fy": kf.camera.fy, "cx": kf.camera.cx, "cy": kf.camera.cy,
-                                "yaw_deg": kf.camera.yaw_deg, "pitch_deg": kf.camera.pitch_deg, "roll_deg": kf.camera.roll_deg,
-                            }),
-                        );
+                        let mut camera = serde_json::to_value(kf.camera).unwrap_or_default();
+                        if let Some(c) = camera.as_object_mut() {
+                            c.insert("width".into(), kf.width.into());
+                            c.insert("height".into(), kf.height.into());
+                        }
+                        o.insert("camera".into(), camera);
                     }
                     log.push(j);
                     dirty = true;

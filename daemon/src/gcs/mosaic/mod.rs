@@ -25,7 +25,7 @@ pub use ground::{image_to_ground, GroundError, H3};
 pub use register::{choose_model, find_matches, ModelChoice, PoseGuard};
 
 /// Capture pose of a keyframe: WGS84 position, height above the ground, attitude (ZYX Euler, NED→body).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct KeyframePose {
     pub lat_deg: f64,
     pub lon_deg: f64,
@@ -37,7 +37,7 @@ pub struct KeyframePose {
 
 /// Pinhole camera of the keyframe image AS SENT (intrinsics already scaled
 /// to the JPEG's size) and its mount on the body (CONTRACT extrinsics).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct KeyframeCamera {
     pub fx: f64,
     pub fy: f64,
